@@ -1,0 +1,17 @@
+"""torchrl-gamma: γ-models and γ-model value expansion for TorchRL.
+
+Janner, Mordatch & Levine, "Generative Temporal Difference Learning for Infinite-Horizon
+Prediction", NeurIPS 2020.
+"""
+
+from torchrl_gamma import functional
+from torchrl_gamma.functional import negative_binomial_pmf, rollout_weights, terminal_weight
+
+__version__ = "0.1.0.dev0"
+
+__all__ = [
+    "functional",
+    "negative_binomial_pmf",
+    "rollout_weights",
+    "terminal_weight",
+]
