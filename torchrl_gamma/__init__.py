@@ -6,10 +6,22 @@ Prediction", NeurIPS 2020.
 
 from torchrl_gamma import functional
 from torchrl_gamma.functional import negative_binomial_pmf, rollout_weights, terminal_weight
+from torchrl_gamma.modules import (
+    FlowGammaModel,
+    GammaModelModule,
+    GANGammaModel,
+    StateParameterization,
+    gamma_rollout,
+)
 
 __version__ = "0.1.0.dev0"
 
 __all__ = [
+    "FlowGammaModel",
+    "GANGammaModel",
+    "GammaModelModule",
+    "StateParameterization",
+    "gamma_rollout",
     "functional",
     "negative_binomial_pmf",
     "rollout_weights",

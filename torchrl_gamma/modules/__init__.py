@@ -1,0 +1,16 @@
+"""TensorDict modules: γ-model generators and rollouts."""
+
+from torchrl_gamma.modules.base import GammaModelModule
+from torchrl_gamma.modules.flow import FlowGammaModel, MaskFreeRQSplineCoupling
+from torchrl_gamma.modules.gan import GANGammaModel
+from torchrl_gamma.modules.parameterization import StateParameterization
+from torchrl_gamma.modules.rollout import gamma_rollout
+
+__all__ = [
+    "FlowGammaModel",
+    "GANGammaModel",
+    "GammaModelModule",
+    "MaskFreeRQSplineCoupling",
+    "StateParameterization",
+    "gamma_rollout",
+]
