@@ -1,3 +1,8 @@
+import os
+
+# The tests build losses without target updaters on purpose; TorchRL warns about that.
+os.environ.setdefault("RL_WARNINGS", "False")
+
 import pytest
 import torch
 

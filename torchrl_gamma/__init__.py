@@ -13,10 +13,17 @@ from torchrl_gamma.modules import (
     StateParameterization,
     gamma_rollout,
 )
+from torchrl_gamma.objectives import DiscountSchedule, GammaModelLoss
+from torchrl_gamma.value import GammaMVEEstimator, SACPolicy, SACSoftValue
 
 __version__ = "0.1.0.dev0"
 
 __all__ = [
+    "GammaMVEEstimator",
+    "SACPolicy",
+    "SACSoftValue",
+    "DiscountSchedule",
+    "GammaModelLoss",
     "FlowGammaModel",
     "GANGammaModel",
     "GammaModelModule",

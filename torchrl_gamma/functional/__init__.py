@@ -1,9 +1,26 @@
 """Pure tensor math of γ-models: rollout weights, targets, estimators (no modules, no state)."""
 
+from torchrl_gamma.functional.gmve import CONVENTIONS, gamma_mve_value
 from torchrl_gamma.functional.rollout_weights import (
     negative_binomial_pmf,
     rollout_weights,
     terminal_weight,
 )
+from torchrl_gamma.functional.targets import (
+    bootstrap_weight,
+    bootstrapped_log_prob,
+    gaussian_log_prob,
+    sample_bootstrapped,
+)
 
-__all__ = ["negative_binomial_pmf", "rollout_weights", "terminal_weight"]
+__all__ = [
+    "CONVENTIONS",
+    "gamma_mve_value",
+    "bootstrap_weight",
+    "bootstrapped_log_prob",
+    "gaussian_log_prob",
+    "negative_binomial_pmf",
+    "rollout_weights",
+    "sample_bootstrapped",
+    "terminal_weight",
+]

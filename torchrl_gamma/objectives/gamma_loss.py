@@ -1,0 +1,341 @@
+"""`GammaModelLoss`: generative temporal-difference training of γ-models (TorchRL LossModule)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torch.nn import functional as F
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives import LossModule
+
+from torchrl_gamma._checks import check_model_gamma, check_positive_int
+from torchrl_gamma.functional.targets import (
+    bootstrap_weight,
+    bootstrapped_log_prob,
+    gaussian_log_prob,
+    sample_bootstrapped,
+)
+from torchrl_gamma.modules.base import GammaModelModule
+
+__all__ = ["GammaModelLoss"]
+
+DENSITY_OBJECTIVES = ("density", "mle")
+GAN_OBJECTIVES = ("gan", "lsgan")
+OBJECTIVES = DENSITY_OBJECTIVES + GAN_OBJECTIVES
+
+
+class GammaModelLoss(LossModule):
+    r"""Generative TD loss for γ-models (Janner et al. 2020, Algorithms 1 and 2).
+
+    The γ-model solves a Bellman equation over distributions; training fits it to the
+    *bootstrapped target*
+
+    .. math::
+
+        \mu_{\text{target}}(x \mid s, a) = (1-w)\, \mathcal N(x; s', \sigma^2 I)
+        + w\, \mu_{\bar\theta}(x \mid s', a'), \qquad w = \gamma\,(1 - \text{terminated}),
+        \quad a' \sim \pi(\cdot \mid s'),
+
+    with μ_θ̄ a Polyak-averaged target copy of the model. Objectives:
+
+    * ``"density"`` (released code, Algorithm 2): draw ``x`` from a sampling mixture of the same
+      form whose weight uses ``sample_gamma`` (default: ``gamma``), and regress
+      ``log μ_θ(x|s,a)`` onto ``log μ_target(x|s,a)`` (squared error).
+    * ``"mle"``: maximise ``log μ_θ(x|s,a)`` for ``x ~ μ_target``.
+    * ``"gan"`` / ``"lsgan"`` (Algorithm 1): the conditional discriminator ``D(x, s, a)`` tells
+      ``x⁺ ~ μ_target`` from ``x⁻ ~ μ_θ(·|s,a)``; original (non-saturating) GAN or
+      least-squares GAN losses. Needs a :class:`~torchrl_gamma.GANGammaModel`.
+
+    Terminated transitions are absorbing (``w = 0``: all target mass on the single-step term);
+    truncated ones bootstrap. ``a'`` is drawn from ``actor_network`` under RANDOM exploration
+    (LossModule's forward defaults to DETERMINISTIC) and without gradients. The actor is *not*
+    registered as a submodule: ``loss.parameters()`` are the γ-model's only.
+
+    The target copy is created with ``convert_to_functional(..., create_target_params=True)``
+    and must be moved with TorchRL's ``SoftUpdate(loss, tau=5e-3)`` (paper's τ).
+
+    ``gamma`` and ``sample_gamma`` are buffers: assign floats (``loss.gamma = 0.9``) to
+    schedule them (see :class:`~torchrl_gamma.DiscountSchedule`); they are saved in the
+    ``state_dict``.
+
+    Keys (``loss.set_keys(...)``), read from the input TensorDict:
+
+    * ``observation`` (default ``"observation"``): s, ``[*B, D]``.
+    * ``action`` (default ``"action"``): a, ``[*B, A]``.
+    * ``next_observation`` (default ``("next", "observation")``): s', ``[*B, D]``; also what the
+      actor reads (under the ``observation`` key) to draw a'.
+    * ``terminated`` (default ``("next", "terminated")``): ``[*B]`` or ``[*B, 1]``.
+
+    The actor writes its action under the ``action`` key.
+
+    Output TensorDict (batch size ``[]``):
+
+    * ``loss_gamma_model``: the γ-model's (generator's) loss. For GAN objectives its gradient
+      reaches the generator only (the discriminator is used with detached parameters).
+    * ``loss_discriminator`` (GAN objectives): reaches the discriminator only (samples
+      detached). Generator and discriminator can thus share one ``backward`` on the sum, or be
+      stepped separately.
+    * detached diagnostics: ``gamma``, ``bootstrap_fraction`` (share of target samples drawn
+      from the target model), and ``log_prob_target_samples`` (density models: mean
+      ``log μ_θ`` of target samples), ``log_prob_error`` (density: mean absolute regression
+      error), ``discriminator_real`` / ``discriminator_fake`` (GAN: mean D output on x⁺ / x⁻,
+      as probabilities for ``gan`` and raw scores for ``lsgan``).
+
+    Batch size is the replay buffer's (paper: flow 1024, GAN 128); samples per (s, a) is
+    ``num_samples`` (paper: flow 1, GAN 512).
+
+    Args:
+        gamma_model: the γ-model to train (any :class:`GammaModelModule`; density objectives
+            need ``log_prob``, GAN objectives a ``discriminate`` method).
+        actor_network: TorchRL actor whose γ-model this is: reads ``observation``, writes
+            ``action``.
+        gamma: γ-model discount γ in [0, 1).
+        objective: one of ``"density"``, ``"mle"``, ``"gan"``, ``"lsgan"``.
+        sigma: std of the single-step Gaussian term (paper: σ² = 1e-2).
+        num_samples: target samples per (s, a); default 1 (``density``, ``mle``) or 512 (GAN).
+        sample_gamma: mixture weight of the ``density`` objective's sampling distribution.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import TensorDictModule
+        >>> from torchrl.objectives import SoftUpdate
+        >>> from torchrl_gamma import FlowGammaModel
+        >>> model = FlowGammaModel(3, 1, num_layers=2, hidden_sizes=(32,))
+        >>> actor = TensorDictModule(torch.nn.Linear(3, 1), ["observation"], ["action"])
+        >>> loss = GammaModelLoss(model, actor_network=actor, gamma=0.5, objective="mle")
+        >>> updater = SoftUpdate(loss, tau=5e-3)
+        >>> td = TensorDict({"observation": torch.randn(16, 3), "action": torch.randn(16, 1),
+        ...                  ("next", "observation"): torch.randn(16, 3),
+        ...                  ("next", "terminated"): torch.zeros(16, 1, dtype=torch.bool)}, [16])
+        >>> out = loss(td)
+        >>> out["loss_gamma_model"].backward()
+        >>> updater.step()
+        >>> sorted(out.keys())
+        ['bootstrap_fraction', 'gamma', 'log_prob_target_samples', 'loss_gamma_model']
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Configurable input keys; see the class docstring.
+
+        Attributes:
+            observation: current observation s. Defaults to ``"observation"``.
+            action: action a. Defaults to ``"action"``.
+            next_observation: next observation s'. Defaults to ``("next", "observation")``.
+            terminated: termination flag of the transition. Defaults to
+                ``("next", "terminated")``.
+        """
+
+        observation: NestedKey = "observation"
+        action: NestedKey = "action"
+        next_observation: NestedKey = ("next", "observation")
+        terminated: NestedKey = ("next", "terminated")
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    _schedulable_buffers = frozenset({"gamma", "sample_gamma"})
+
+    gamma_model: GammaModelModule
+    gamma_model_params: TensorDictParams
+    target_gamma_model_params: TensorDictParams
+
+    def __init__(
+        self,
+        gamma_model: GammaModelModule,
+        *,
+        actor_network: TensorDictModuleBase,
+        gamma: float,
+        objective: str = "density",
+        sigma: float = 0.1,
+        num_samples: int | None = None,
+        sample_gamma: float | None = None,
+    ) -> None:
+        if not isinstance(gamma_model, GammaModelModule):
+            raise ValueError(
+                f"gamma_model must be a GammaModelModule, got {type(gamma_model).__name__}"
+            )
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        if objective in DENSITY_OBJECTIVES and not gamma_model.has_log_prob:
+            raise ValueError(
+                f"objective {objective!r} needs a γ-model with a density, but "
+                f"{type(gamma_model).__name__} has no log_prob; use objective='gan' or "
+                "'lsgan' with a GANGammaModel, or a FlowGammaModel"
+            )
+        if objective in GAN_OBJECTIVES and not (
+            callable(getattr(gamma_model, "discriminate", None))
+            and isinstance(getattr(gamma_model, "discriminator", None), torch.nn.Module)
+        ):
+            raise ValueError(
+                f"objective {objective!r} needs a γ-model with a discriminator (a "
+                "`discriminator` module and a `discriminate(x, observation, action)` method, "
+                f"e.g. GANGammaModel); got {type(gamma_model).__name__}"
+            )
+        if not callable(actor_network):
+            raise ValueError(f"actor_network must be a TorchRL actor, got {actor_network!r}")
+        if not (isinstance(sigma, int | float) and sigma > 0):
+            raise ValueError(f"sigma (single-step Gaussian std) must be > 0, got {sigma!r}")
+        super().__init__()
+        self.objective = objective
+        self.sigma = float(sigma)
+        default_samples = 512 if objective in GAN_OBJECTIVES else 1
+        self.num_samples = check_positive_int(
+            default_samples if num_samples is None else num_samples, "num_samples"
+        )
+        gamma = check_model_gamma(gamma, "gamma")
+        self._follow_gamma = sample_gamma is None
+        sample_gamma = (
+            gamma if sample_gamma is None else check_model_gamma(sample_gamma, "sample_gamma")
+        )
+        self.register_buffer("gamma", torch.tensor(gamma))
+        self.register_buffer("sample_gamma", torch.tensor(sample_gamma))
+        self.convert_to_functional(gamma_model, "gamma_model", create_target_params=True)
+        # Not a submodule: its parameters must not appear in this loss's parameters().
+        self.__dict__["actor_network"] = actor_network
+
+    def __setattr__(self, name, value):
+        super().__setattr__(name, value)
+        if (
+            name == "gamma"
+            and getattr(self, "_follow_gamma", False)
+            and "sample_gamma" in self._buffers
+        ):
+            self._buffers["sample_gamma"].copy_(self._buffers["gamma"])
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    # ----------------------------------------------------------------- sampling
+    @torch.no_grad()
+    def next_action(self, next_observation: torch.Tensor) -> torch.Tensor:
+        """a' ~ π(s'), sampled (RANDOM exploration) and without gradients."""
+        td = TensorDict(
+            {self.tensor_keys.observation: next_observation},
+            batch_size=next_observation.shape[:-1],
+            device=next_observation.device,
+        )
+        with set_exploration_type(ExplorationType.RANDOM):
+            td = self.actor_network(td)
+        return td.get(self.tensor_keys.action)
+
+    @torch.no_grad()
+    def target_samples(
+        self,
+        next_observation: torch.Tensor,
+        next_action: torch.Tensor,
+        weight: torch.Tensor,
+        num_samples: int,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Draw ``[num_samples, N, D]`` from the mixture with bootstrap weight ``weight [N]``.
+
+        Returns the samples and a bool mask of those drawn from the target γ-model.
+        """
+        single = next_observation + self.sigma * torch.randn(
+            num_samples,
+            *next_observation.shape,
+            device=next_observation.device,
+            dtype=next_observation.dtype,
+        )
+        with self._target_params():
+            boot = self.gamma_model.sample(next_observation, next_action, num_samples=num_samples)
+        return sample_bootstrapped(single, boot, weight)
+
+    @torch.no_grad()
+    def target_log_prob(
+        self,
+        x: torch.Tensor,
+        next_observation: torch.Tensor,
+        next_action: torch.Tensor,
+        weight: torch.Tensor,
+    ) -> torch.Tensor:
+        """log μ_target(x) for ``x [S, N, D]`` (density models only)."""
+        single = gaussian_log_prob(x, next_observation, self.sigma)
+        with self._target_params():
+            boot = self.gamma_model.log_prob(x, next_observation, next_action)
+        return bootstrapped_log_prob(single, boot, weight)
+
+    def _target_params(self):
+        # ``.data``: swapping the TensorDictParams themselves in would turn the target
+        # buffers into gradient-requiring Parameters once the context exits.
+        return self.target_gamma_model_params.data.to_module(self.gamma_model)
+
+    def _read(self, tensordict: TensorDictBase):
+        keys = self.tensor_keys
+        td = tensordict.reshape(-1)
+        values = []
+        for name in ("observation", "action", "next_observation", "terminated"):
+            key = getattr(keys, name)
+            value = td.get(key, None)
+            if value is None:
+                raise KeyError(
+                    f"GammaModelLoss could not find the {name} key {key!r} in the input "
+                    f"TensorDict (keys: {sorted(map(str, tensordict.keys(True, True)))}); set it "
+                    f"with loss.set_keys({name}=...)"
+                )
+            values.append(value)
+        obs, act, next_obs, terminated = values
+        return obs, act, next_obs, terminated.reshape(td.shape[0])
+
+    # ------------------------------------------------------------------ forward
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs, act, next_obs, terminated = self._read(tensordict)
+        next_act = self.next_action(next_obs)
+        weight = bootstrap_weight(self.gamma, terminated)
+        if self.objective == "density":
+            return self._density_loss(obs, act, next_obs, next_act, weight, terminated)
+        x_pos, from_boot = self.target_samples(next_obs, next_act, weight, self.num_samples)
+        out = {"gamma": self.gamma.detach().clone(), "bootstrap_fraction": from_boot.float().mean()}
+        if self.objective == "mle":
+            log_prob = self.gamma_model.log_prob(x_pos, obs, act)
+            out["loss_gamma_model"] = -log_prob.mean()
+            out["log_prob_target_samples"] = log_prob.detach().mean()
+        else:
+            out.update(self._gan_losses(x_pos, obs, act))
+        return TensorDict(out, batch_size=[])
+
+    def _density_loss(self, obs, act, next_obs, next_act, weight, terminated):
+        sample_weight = bootstrap_weight(self.sample_gamma, terminated)
+        x, from_boot = self.target_samples(next_obs, next_act, sample_weight, self.num_samples)
+        target = self.target_log_prob(x, next_obs, next_act, weight)
+        log_prob = self.gamma_model.log_prob(x, obs, act)
+        error = log_prob - target
+        return TensorDict(
+            {
+                "loss_gamma_model": error.pow(2).mean(),
+                "gamma": self.gamma.detach().clone(),
+                "bootstrap_fraction": from_boot.float().mean(),
+                "log_prob_target_samples": log_prob.detach().mean(),
+                "log_prob_error": error.detach().abs().mean(),
+            },
+            batch_size=[],
+        )
+
+    def _gan_losses(self, x_pos, obs, act):
+        model = self.gamma_model
+        x_neg = model.sample(obs, act, num_samples=self.num_samples)  # reparameterised
+        # Generator loss: the discriminator's parameters are used detached, so that this loss's
+        # gradient reaches the generator only.
+        frozen = TensorDict.from_module(model.discriminator).detach()
+        with frozen.to_module(model.discriminator):
+            d_neg_for_g = model.discriminate(x_neg, obs, act)
+        d_pos = model.discriminate(x_pos, obs, act)
+        d_neg = model.discriminate(x_neg.detach(), obs, act)
+        if self.objective == "gan":
+            loss_g = F.softplus(-d_neg_for_g).mean()  # non-saturating: -log D(x⁻)
+            loss_d = F.softplus(-d_pos).mean() + F.softplus(d_neg).mean()
+            real, fake = torch.sigmoid(d_pos), torch.sigmoid(d_neg)
+        else:
+            loss_g = 0.5 * (d_neg_for_g - 1).pow(2).mean()
+            loss_d = 0.5 * (d_pos - 1).pow(2).mean() + 0.5 * d_neg.pow(2).mean()
+            real, fake = d_pos, d_neg
+        return {
+            "loss_gamma_model": loss_g,
+            "loss_discriminator": loss_d,
+            "discriminator_real": real.detach().mean(),
+            "discriminator_fake": fake.detach().mean(),
+        }

@@ -1,0 +1,74 @@
+"""`DiscountSchedule`: train a γ-model with a short horizon first, then raise γ."""
+
+from __future__ import annotations
+
+from torchrl_gamma._checks import check_model_gamma, check_nonneg_int
+
+__all__ = ["DiscountSchedule"]
+
+
+class DiscountSchedule:
+    r"""Piecewise-linear discount schedule for a :class:`GammaModelLoss`.
+
+    .. math::
+
+        \gamma(k) = \begin{cases} \gamma_0 & k < k_b \\
+        \gamma_0 + (\gamma_1-\gamma_0)\,\frac{k-k_b}{k_r} & k_b \le k < k_b + k_r \\
+        \gamma_1 & \text{otherwise} \end{cases}
+
+    Long horizons train slowly from scratch: bootstrapping on a γ-model that is still noise
+    makes a high-γ target mostly noise. The released γ-model code trains at γ = 0.5 first
+    ("burn-in") and then raises it. ``step()`` advances by one update and writes γ(k) into
+    ``loss.gamma`` (``sample_gamma`` follows unless it was set explicitly).
+
+    Args:
+        loss: the loss whose ``gamma`` buffer to drive (any object with a ``gamma`` attribute).
+        start: γ_0, used during burn-in.
+        end: γ_1, the final discount.
+        burn_in_steps: k_b, updates at γ_0.
+        ramp_steps: k_r, updates of linear increase (0: jump).
+
+    Example:
+        >>> class Loss:
+        ...     gamma = 0.0
+        >>> loss = Loss()
+        >>> schedule = DiscountSchedule(loss, start=0.5, end=0.9, burn_in_steps=2, ramp_steps=4)
+        >>> [round(schedule.step(), 2) for _ in range(8)]
+        [0.5, 0.5, 0.5, 0.6, 0.7, 0.8, 0.9, 0.9]
+        >>> round(float(loss.gamma), 2)
+        0.9
+    """
+
+    def __init__(
+        self, loss, *, start: float = 0.5, end: float, burn_in_steps: int, ramp_steps: int = 0
+    ) -> None:
+        self.loss = loss
+        self.start = check_model_gamma(start, "start")
+        self.end = check_model_gamma(end, "end")
+        self.burn_in_steps = check_nonneg_int(burn_in_steps, "burn_in_steps")
+        self.ramp_steps = check_nonneg_int(ramp_steps, "ramp_steps")
+        self.step_count = 0
+        loss.gamma = self.value(0)
+
+    def value(self, step: int) -> float:
+        """γ after ``step`` updates."""
+        k = step - self.burn_in_steps
+        if k < 0:
+            return self.start
+        if k >= self.ramp_steps:
+            return self.end
+        return self.start + (self.end - self.start) * k / self.ramp_steps
+
+    def step(self) -> float:
+        """Set ``loss.gamma`` for the next update and return it."""
+        gamma = self.value(self.step_count)
+        self.loss.gamma = gamma
+        self.step_count += 1
+        return gamma
+
+    def state_dict(self) -> dict:
+        return {"step_count": self.step_count}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.step_count = int(state["step_count"])
+        self.loss.gamma = self.value(max(self.step_count - 1, 0))

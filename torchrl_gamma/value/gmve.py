@@ -1,0 +1,358 @@
+"""`GammaMVEEstimator`: γ-model value expansion as a TorchRL value estimator."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from contextlib import nullcontext
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives.value import TD0Estimator
+
+from torchrl_gamma._checks import check_discounts, check_nonneg_int, check_positive_int
+from torchrl_gamma.functional.gmve import CONVENTIONS, gamma_mve_value
+from torchrl_gamma.modules.base import GammaModelModule
+from torchrl_gamma.modules.rollout import gamma_rollout
+from torchrl_gamma.value.sac import SACPolicy, SACSoftValue
+
+__all__ = ["GammaMVEEstimator"]
+
+
+def _keys_of(module, attr: str, name: str) -> list:
+    keys = getattr(module, attr, None)
+    if keys is None:
+        raise ValueError(
+            f"{name} must be a TensorDict module with `{attr}` (e.g. a TensorDictModule), got "
+            f"{type(module).__name__}"
+        )
+    return list(keys)
+
+
+class GammaMVEEstimator(TD0Estimator):
+    r"""γ-MVE value targets (Janner et al. 2020, Theorem 2), drop-in for TorchRL losses.
+
+    For a transition batch it returns the TD target with the next state's value replaced by
+    the γ-model value expansion:
+
+    .. math::
+
+        y_t = r_t + \tilde\gamma\,(1 - \text{terminated}_t)\,\hat V(s_{t+1}),
+
+    where :math:`\hat V` comes from M rollouts of H γ-model steps started at
+    ``(s_{t+1}, a'), a' ~ π(s_{t+1})`` and :func:`~torchrl_gamma.functional.gamma_mve_value`
+    (departure: :math:`\hat V = r_π(s') + \frac{\tilde\gamma}{1-\tilde\gamma}\sum_n α_n E_{μ_n}[r_π]
+    + w_H E_{μ_H}[V - r_π]`; arrival: the appendix's formula). ``r_π = r - α_ent log π``
+    carries the entropy bonus when ``entropy_coef`` is non-zero (SAC).
+
+    * ``horizon=0``: exactly TorchRL's TD(0) target (``V̂ = V``; the next value is read from
+      ``("next", value)`` when present — SACLoss puts its own there — else computed by
+      ``value_network``).
+    * ``model_gamma=0`` with a single-step model: the H-step MVE target (Remark 2).
+
+    It subclasses TorchRL's ``TD0Estimator`` (hence ``ValueEstimatorBase``): keys via
+    ``self.tensor_keys`` / ``set_keys`` (``observation`` and ``action`` added to the usual
+    ``reward``, ``done``, ``terminated``, ``value``, ``sample_log_prob``), ``steps_to_next_obs``
+    honoured, no gradients unless ``differentiable=True``, sampling under RANDOM exploration.
+    The γ-model, actor, value and reward networks are held by reference, never registered as
+    submodules, so their parameters cannot leak into the optimiser of a loss it is attached to.
+
+    Args:
+        gamma_model: any :class:`GammaModelModule`; only ``sample`` is used.
+        actor_network: TorchRL actor reading ``observation``, writing ``action`` (and
+            ``sample_log_prob`` when ``entropy_coef`` is non-zero).
+        value_network: reads ``observation``, writes its first out key (the bootstrap V).
+        reward_network: reads ``observation`` (and ``action``), writes its first out key.
+        gamma: value discount γ̃.
+        model_gamma: the γ-model's discount γ <= γ̃.
+        horizon: γ-model steps H >= 0.
+        num_samples: rollouts per next state M >= 1 (each with its own a' ~ π(s')).
+        reward_convention: ``"departure"`` (TorchRL/Gymnasium data) or ``"arrival"``.
+        entropy_coef: α of the entropy bonus ``-α log π``: a float or a zero-argument callable
+            returning the current value (SAC's α changes during training).
+        differentiable: keep gradients through the estimate.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import TensorDictModule
+        >>> from torchrl_gamma import FlowGammaModel
+        >>> lin = lambda i, o, ik, ok: TensorDictModule(torch.nn.Linear(i, o), ik, ok)
+        >>> est = GammaMVEEstimator(
+        ...     gamma_model=FlowGammaModel(3, 1, num_layers=2, hidden_sizes=(16,)),
+        ...     actor_network=lin(3, 1, ["observation"], ["action"]),
+        ...     value_network=lin(3, 1, ["observation"], ["state_value"]),
+        ...     reward_network=TensorDictModule(lambda o, a: -o.pow(2).sum(-1, keepdim=True),
+        ...                                     ["observation", "action"], ["reward"]),
+        ...     gamma=0.99, model_gamma=0.8, horizon=3, num_samples=4)
+        >>> td = TensorDict({"observation": torch.randn(5, 3), "action": torch.randn(5, 1),
+        ...     "next": {"observation": torch.randn(5, 3), "reward": torch.randn(5, 1),
+        ...              "done": torch.zeros(5, 1, dtype=torch.bool),
+        ...              "terminated": torch.zeros(5, 1, dtype=torch.bool)}}, [5])
+        >>> est.value_estimate(td).shape
+        torch.Size([5, 1])
+    """
+
+    @dataclass
+    class _AcceptedKeys(TD0Estimator._AcceptedKeys):
+        """Keys of TorchRL's value estimators plus the observation and action.
+
+        Attributes:
+            observation: state the γ-model, actor and value read. Defaults to ``"observation"``.
+            action: action the actor writes. Defaults to ``"action"``.
+        """
+
+        # TorchRL's set_keys looks names up in this class's own __dict__, so the inherited
+        # fields are re-declared (same defaults) for it to accept them.
+        advantage: NestedKey = "advantage"
+        value_target: NestedKey = "value_target"
+        value: NestedKey = "state_value"
+        reward: NestedKey = "reward"
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+        steps_to_next_obs: NestedKey = "steps_to_next_obs"
+        sample_log_prob: NestedKey | None = None
+        observation: NestedKey = "observation"
+        action: NestedKey = "action"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+
+    def __init__(
+        self,
+        *,
+        gamma_model: GammaModelModule,
+        actor_network: TensorDictModuleBase,
+        value_network: TensorDictModuleBase | None,
+        reward_network: TensorDictModuleBase,
+        gamma: float = 0.99,
+        model_gamma: float,
+        horizon: int = 1,
+        num_samples: int = 1,
+        reward_convention: str = "departure",
+        entropy_coef: float | Callable[[], torch.Tensor] = 0.0,
+        differentiable: bool = False,
+        device: torch.device | None = None,
+    ) -> None:
+        model_gamma, gamma = self._check_gammas(model_gamma, gamma)
+        if not isinstance(gamma_model, GammaModelModule):
+            raise ValueError(
+                f"gamma_model must be a GammaModelModule, got {type(gamma_model).__name__}"
+            )
+        if reward_convention not in CONVENTIONS:
+            raise ValueError(
+                f"reward_convention must be one of {CONVENTIONS}, got {reward_convention!r}"
+            )
+        super().__init__(
+            gamma=gamma, value_network=value_network, differentiable=differentiable, device=device
+        )
+        self.model_gamma = model_gamma
+        self.horizon = check_nonneg_int(horizon, "horizon")
+        self.num_samples = check_positive_int(num_samples, "num_samples")
+        self.reward_convention = reward_convention
+        self.entropy_coef = entropy_coef
+        self.__dict__["gamma_model"] = gamma_model
+        self.__dict__["actor_network"] = actor_network
+        self.__dict__["reward_network"] = reward_network
+        self._value_reads_own_params = False
+        self._check_networks()
+
+    @staticmethod
+    def _check_gammas(model_gamma, gamma):
+        try:
+            return check_discounts(model_gamma, gamma)
+        except ValueError as err:  # rename for this API: γ̃ is TorchRL's `gamma` here
+            raise ValueError(str(err).replace("value_gamma", "gamma")) from None
+
+    def _check_networks(self) -> None:
+        obs, act = self.tensor_keys.observation, self.tensor_keys.action
+        checks = [
+            ("actor_network", self.actor_network, {obs}),
+            ("reward_network", self.reward_network, {obs, act}),
+        ]
+        if self.value_network is not None:
+            checks.append(("value_network", self.value_network, {obs}))
+        for name, net, allowed in checks:
+            in_keys = _keys_of(net, "in_keys", name)
+            _keys_of(net, "out_keys", name)
+            extra = [k for k in in_keys if k not in allowed]
+            if extra:
+                raise ValueError(
+                    f"{name} reads {extra}, but the estimator only provides "
+                    f"{sorted(map(str, allowed))} to it; build it on those keys or call "
+                    "set_keys(observation=..., action=...)"
+                )
+        if self.horizon > 0 and self.value_network is None:
+            raise ValueError("horizon > 0 needs a value_network for the bootstrap V(s_H)")
+        if self.value_network is not None and not list(self.value_network.out_keys):
+            raise ValueError("value_network has no out_keys")
+
+    def set_keys(self, **kwargs) -> None:
+        super().set_keys(**kwargs)
+        if "gamma_model" in self.__dict__ and ({"observation", "action"} & kwargs.keys()):
+            self._check_networks()
+
+    # ------------------------------------------------------------------ SAC
+    @classmethod
+    def from_sac_loss(
+        cls,
+        loss,
+        *,
+        gamma_model: GammaModelModule,
+        reward_network: TensorDictModuleBase,
+        model_gamma: float,
+        horizon: int,
+        num_samples: int = 1,
+        reward_convention: str = "departure",
+        gamma: float | None = None,
+    ) -> GammaMVEEstimator:
+        """Build the estimator from a TorchRL ``SACLoss`` (version 1 or 2).
+
+        The bootstrap value is SAC's own (:class:`~torchrl_gamma.value.sac.SACSoftValue`: target
+        critics and current α for v2, the target value network for v1), the policy is the
+        loss's actor, and r_π carries the entropy bonus ``-α log π`` with SAC's current α.
+        Then ``loss.make_value_estimator(est)`` makes ``loss(td)`` train the critics on γ-MVE
+        targets; ``gamma`` defaults to the loss's own.
+
+        Example:
+            >>> # est = GammaMVEEstimator.from_sac_loss(loss, gamma_model=model,
+            >>> #     reward_network=reward, model_gamma=0.8, horizon=1)
+            >>> # loss.make_value_estimator(est)
+        """
+        if gamma is None:
+            gamma = float(getattr(loss, "gamma", 0.99))
+        keys = loss.tensor_keys
+        obs_keys = list(loss.actor_network.in_keys)
+        if len(obs_keys) != 1:
+            raise ValueError(
+                f"from_sac_loss needs an actor reading a single observation key, got {obs_keys}"
+            )
+        log_prob_key = "action_log_prob"
+        est = cls(
+            gamma_model=gamma_model,
+            actor_network=SACPolicy(loss, log_prob_key=log_prob_key),
+            value_network=SACSoftValue(loss),
+            reward_network=reward_network,
+            gamma=gamma,
+            model_gamma=model_gamma,
+            horizon=horizon,
+            num_samples=num_samples,
+            reward_convention=reward_convention,
+            entropy_coef=lambda: loss._alpha,
+        )
+        est._value_reads_own_params = True
+        est.set_keys(
+            observation=obs_keys[0],
+            action=keys.action,
+            value=keys.value,
+            reward=keys.reward,
+            done=keys.done,
+            terminated=keys.terminated,
+            sample_log_prob=log_prob_key,
+        )
+        return est
+
+    # ------------------------------------------------------------- estimates
+    def value_estimate(
+        self,
+        tensordict: TensorDictBase,
+        target_params: TensorDictBase | None = None,
+        next_value: torch.Tensor | None = None,
+        **kwargs,
+    ) -> torch.Tensor:
+        """``r_t + γ̃ (1 - terminated_t) V̂(s_{t+1})``, shape ``[*B, 1]``.
+
+        With ``horizon=0`` this is TorchRL's TD(0) estimate exactly (``next_value``, then
+        ``("next", value)`` in ``tensordict``, then ``value_network``). With ``horizon>0`` the
+        next value is the γ-MVE expansion and ``next_value`` is ignored.
+        """
+        if self._value_reads_own_params:
+            target_params = None  # e.g. SACSoftValue: it reads the loss's target params itself
+        if self.horizon == 0:
+            if next_value is None:
+                next_value = tensordict.get(("next", self.tensor_keys.value), None)
+            return super().value_estimate(
+                tensordict, target_params=target_params, next_value=next_value, **kwargs
+            )
+        next_obs = tensordict.get(("next", self.tensor_keys.observation))
+        with torch.set_grad_enabled(self.differentiable):
+            expanded = self.expanded_value(next_obs, target_params=target_params)
+        return super().value_estimate(tensordict, next_value=expanded.unsqueeze(-1), **kwargs)
+
+    def _entropy_coef(self):
+        coef = self.entropy_coef() if callable(self.entropy_coef) else self.entropy_coef
+        return coef
+
+    def _bonus(self, td: TensorDictBase, coef) -> torch.Tensor | None:
+        if isinstance(coef, float | int) and coef == 0:
+            return None
+        log_prob = td.get(self.tensor_keys.sample_log_prob, None)
+        if log_prob is None:
+            raise ValueError(
+                f"entropy_coef is non-zero but the actor did not write "
+                f"{self.tensor_keys.sample_log_prob!r} (log π(a|s)); make it return its log-prob "
+                "or set_keys(sample_log_prob=...)"
+            )
+        return -coef * log_prob
+
+    def _call(self, net, td: TensorDictBase) -> torch.Tensor:
+        out = net(td)
+        value = out.get(net.out_keys[0])
+        return value.squeeze(-1) if value.shape[-1:] == (1,) and value.ndim > td.ndim else value
+
+    def expanded_value(
+        self, observation: torch.Tensor, target_params: TensorDictBase | None = None
+    ) -> torch.Tensor:
+        r"""V̂(s) for ``observation [*B, D]`` -> ``[*B]`` (Theorem 2, see the class docstring).
+
+        ``target_params``, if given, are loaded into ``value_network`` for the bootstrap V.
+        """
+        keys = self.tensor_keys
+        batch = observation.shape[:-1]
+        m = self.num_samples
+        start = observation.expand(m, *observation.shape)  # one a' per rollout
+        coef = self._entropy_coef()
+        with set_exploration_type(ExplorationType.RANDOM):
+            td0 = self.actor_network(
+                TensorDict({keys.observation: start}, batch_size=start.shape[:-1])
+            )
+            rollout = gamma_rollout(
+                self.gamma_model,
+                self.actor_network,
+                start,
+                td0.get(keys.action),
+                self.horizon,
+                num_samples=1,
+                observation_key=keys.observation,
+                action_key=keys.action,
+                exploration_type=None,
+            )[0]  # [M, *B, H]
+            rewards = self._call(self.reward_network, rollout.copy())  # [M, *B, H]
+            last = rollout[..., -1].select(keys.observation).copy()
+            with (
+                target_params.to_module(self.value_network, preserve_module_state=False)
+                if target_params is not None
+                else nullcontext()
+            ):
+                v_last = self._call(self.value_network, last)  # [M, *B]
+            first_reward = None
+            if self.reward_convention == "departure":
+                first_reward = self._call(self.reward_network, td0.copy()).mean(0)
+        bonus = self._bonus(rollout, coef)
+        first_bonus = self._bonus(td0, coef)
+        if bonus is not None:
+            bonus = bonus.reshape(rewards.shape).mean(0)
+            first_bonus = first_bonus.reshape(m, *batch).mean(0)
+        return gamma_mve_value(
+            rewards.mean(0),
+            v_last.mean(0),
+            model_gamma=self.model_gamma,
+            value_gamma=float(self.gamma),
+            convention=self.reward_convention,
+            first_reward=first_reward,
+            step_bonus=bonus,
+            first_bonus=first_bonus,
+        )

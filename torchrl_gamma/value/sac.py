@@ -1,0 +1,91 @@
+"""Adapters that expose a TorchRL `SACLoss`'s policy and soft value as TensorDict modules.
+
+They hold the loss by reference (never as a submodule) and read its *current* parameters at
+call time — actor, target critics (or target value network for SAC v1) and α — so an estimator
+built from them follows training without being rebuilt.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase, set_composite_lp_aggregate
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules.distributions.utils import rsample_and_log_prob
+
+__all__ = ["SACPolicy", "SACSoftValue"]
+
+
+def _sample_with_log_prob(loss, tensordict: TensorDictBase):
+    with (
+        set_exploration_type(ExplorationType.RANDOM),
+        loss.actor_network_params.to_module(loss.actor_network, preserve_module_state=False),
+        set_composite_lp_aggregate(True),
+    ):
+        dist = loss.actor_network.get_dist(tensordict)
+        return rsample_and_log_prob(dist)
+
+
+class SACPolicy(TensorDictModuleBase):
+    """π(·|s) of a SACLoss: writes a sampled ``action`` and its ``log_prob_key``.
+
+    Args:
+        loss: a TorchRL ``SACLoss``.
+        log_prob_key: where to write log π(a|s).
+    """
+
+    def __init__(self, loss, log_prob_key="action_log_prob") -> None:
+        super().__init__()
+        self.__dict__["loss"] = loss
+        self.in_keys = list(loss.actor_network.in_keys)
+        self.out_keys = [loss.tensor_keys.action, log_prob_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action, log_prob = _sample_with_log_prob(self.loss, tensordict)
+        tensordict.set(self.out_keys[0], action)
+        tensordict.set(self.out_keys[1], log_prob)
+        return tensordict
+
+
+class SACSoftValue(TensorDictModuleBase):
+    r"""SAC's bootstrap state value, one-sample estimate.
+
+    * version 2 (no value network): :math:`V(s) = \min_j \bar Q_j(s, a) - \alpha \log\pi(a|s)`,
+      ``a ~ π(s)``, with the target critics — the quantity SACLoss itself bootstraps on.
+    * version 1: the target value network :math:`\bar V(s)`.
+
+    Writes ``loss.tensor_keys.value`` (``[*B, 1]``).
+    """
+
+    def __init__(self, loss) -> None:
+        super().__init__()
+        self.__dict__["loss"] = loss
+        self.version = loss._version
+        if self.version == 1:
+            self.in_keys = list(loss.value_network.in_keys)
+        else:
+            self.in_keys = list(loss.actor_network.in_keys)
+        self.out_keys = [loss.tensor_keys.value]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        loss = self.loss
+        if self.version == 1:
+            td = tensordict.select(*self.in_keys).copy()
+            with loss.target_value_network_params.data.to_module(loss.value_network):
+                loss.value_network(td)
+            tensordict.set(self.out_keys[0], td.get(loss.tensor_keys.value))
+            return tensordict
+        action, log_prob = _sample_with_log_prob(loss, tensordict)
+        td = tensordict.select(*loss.qvalue_network.in_keys, strict=False).copy()
+        td.set(loss.tensor_keys.action, action)
+        target = loss.target_qvalue_network_params.data
+        values = []
+        for i in range(target.shape[0]):
+            with target[i].to_module(loss.qvalue_network):
+                q = loss.qvalue_network(td.copy()).get(loss.tensor_keys.state_action_value)
+            values.append(q)
+        q_min = torch.stack(values).min(0)[0]
+        if log_prob.shape != q_min.shape:
+            log_prob = log_prob.unsqueeze(-1)
+        tensordict.set(self.out_keys[0], q_min - loss._alpha * log_prob)
+        return tensordict
