@@ -12,27 +12,34 @@ OBS, ACT = 3, 1
 
 def make_sac_loss(version=2, seed=0):
     torch.manual_seed(seed)
-    actor_net = torch.nn.Sequential(MLP(in_features=OBS, out_features=2 * ACT, num_cells=[16]),
-                                    NormalParamExtractor())
+    actor_net = torch.nn.Sequential(
+        MLP(in_features=OBS, out_features=2 * ACT, num_cells=[16]), NormalParamExtractor()
+    )
     actor = ProbabilisticActor(
         TensorDictModule(actor_net, ["observation"], ["loc", "scale"]),
         in_keys=["loc", "scale"],
         distribution_class=TanhNormal,
         spec=Bounded(-1.0, 1.0, (ACT,)),
     )
-    qvalue = ValueOperator(MLP(in_features=OBS + ACT, out_features=1, num_cells=[16]),
-                           in_keys=["observation", "action"])
+    qvalue = ValueOperator(
+        MLP(in_features=OBS + ACT, out_features=1, num_cells=[16]),
+        in_keys=["observation", "action"],
+    )
     kwargs = {}
     if version == 1:
-        kwargs["value_network"] = ValueOperator(MLP(in_features=OBS, out_features=1, num_cells=[16]),
-                                                in_keys=["observation"])
-    return SACLoss(actor, qvalue, num_qvalue_nets=2, action_spec=Bounded(-1.0, 1.0, (ACT,)),
-                   **kwargs)
+        kwargs["value_network"] = ValueOperator(
+            MLP(in_features=OBS, out_features=1, num_cells=[16]), in_keys=["observation"]
+        )
+    return SACLoss(
+        actor, qvalue, num_qvalue_nets=2, action_spec=Bounded(-1.0, 1.0, (ACT,)), **kwargs
+    )
 
 
 def reward_module():
     def reward(observation, action):
-        return -(observation.pow(2).sum(-1, keepdim=True) + 0.1 * action.pow(2).sum(-1, keepdim=True))
+        return -(
+            observation.pow(2).sum(-1, keepdim=True) + 0.1 * action.pow(2).sum(-1, keepdim=True)
+        )
 
     return TensorDictModule(reward, ["observation", "action"], ["reward"])
 

@@ -4,9 +4,9 @@ import copy
 
 import pytest
 import torch
+from _sac import ACT, OBS, make_sac_loss, reward_module, transitions
 from tensordict.nn import TensorDictModule
 
-from _sac import ACT, OBS, make_sac_loss, reward_module, transitions
 from torchrl_gamma import FlowGammaModel, GammaModelModule, GammaMVEEstimator
 from torchrl_gamma.validation import FiniteMDP
 
@@ -39,7 +39,9 @@ def test_horizon_zero_is_exactly_sacs_td0(version):
     td2["next", "state_value"] = torch.randn(32, 1)
     td2["next", "terminated"][:5] = True
     target = est.value_estimate(td2)
-    manual = td2["next", "reward"] + 0.99 * (~td2["next", "terminated"]) * td2["next", "state_value"]
+    manual = (
+        td2["next", "reward"] + 0.99 * (~td2["next", "terminated"]) * td2["next", "state_value"]
+    )
     torch.testing.assert_close(target, manual, rtol=0, atol=1e-6)
 
 
@@ -83,8 +85,9 @@ def test_exact_gamma_model_recovers_true_values(convention, horizon):
     if horizon == 0:
         states = mdp.one_hot(torch.arange(5))
         td = {"observation": states}
-        assert torch.allclose(mdp.value_module(v_true)(td_from(td))["state_value"][:, 0].double(),
-                              v_true, atol=1e-5)
+        assert torch.allclose(
+            mdp.value_module(v_true)(td_from(td))["state_value"][:, 0].double(), v_true, atol=1e-5
+        )
         return
     _mc_check(est, mdp, v_true)
 
@@ -160,14 +163,20 @@ def test_sac_gradients_with_gmve_targets(version):
     loss.make_value_estimator(est)
     assert {id(p) for p in loss.parameters()} == params_before  # nothing leaked in
     out = loss(td)
-    (out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"] + out.get("loss_value", 0)).backward()
+    (
+        out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"] + out.get("loss_value", 0)
+    ).backward()
     assert all(p.grad is None for p in model.parameters())
     for key, t in loss.target_qvalue_network_params.items(True, True):
         assert t.grad is None and not t.requires_grad, key
     reference = make_sac_loss(version)
     ref_out = reference(td)
-    (ref_out["loss_qvalue"] + ref_out["loss_actor"] + ref_out["loss_alpha"]
-     + ref_out.get("loss_value", 0)).backward()
+    (
+        ref_out["loss_qvalue"]
+        + ref_out["loss_actor"]
+        + ref_out["loss_alpha"]
+        + ref_out.get("loss_value", 0)
+    ).backward()
     got = {n: p.grad is not None for n, p in loss.named_parameters()}
     ref = {n: p.grad is not None for n, p in reference.named_parameters()}
     assert got == ref and any(got.values())
@@ -230,8 +239,12 @@ class Shift(GammaModelModule):
 def test_sample_only_gamma_model_works():
     loss = make_sac_loss(2)
     est = GammaMVEEstimator.from_sac_loss(
-        loss, gamma_model=Shift(OBS, ACT), reward_network=reward_module(), model_gamma=0.5,
-        horizon=3, num_samples=2,
+        loss,
+        gamma_model=Shift(OBS, ACT),
+        reward_network=reward_module(),
+        model_gamma=0.5,
+        horizon=3,
+        num_samples=2,
     )
     assert est.value_estimate(transitions()).shape == (32, 1)
 
@@ -250,9 +263,13 @@ def test_any_batch_shape(batch):
 def _kwargs(**over):
     mdp = FiniteMDP.random(4, 2)
     base = dict(
-        gamma_model=mdp.gamma_model(0.5), actor_network=mdp.actor(),
-        value_network=mdp.value_module(torch.zeros(4)), reward_network=mdp.reward_module(),
-        gamma=0.9, model_gamma=0.5, horizon=1,
+        gamma_model=mdp.gamma_model(0.5),
+        actor_network=mdp.actor(),
+        value_network=mdp.value_module(torch.zeros(4)),
+        reward_network=mdp.reward_module(),
+        gamma=0.9,
+        model_gamma=0.5,
+        horizon=1,
     )
     base.update(over)
     return base
@@ -266,10 +283,14 @@ def _kwargs(**over):
         ({"num_samples": 0}, r"num_samples must be >= 1, got 0"),
         ({"reward_convention": "both"}, r"reward_convention must be one of .*got 'both'"),
         ({"gamma": 1.0}, r"gamma .* must be < 1, got 1.0"),
-        ({"reward_network": TensorDictModule(lambda x: x, ["obs"], ["reward"])},
-         r"reward_network reads \['obs'\], but the estimator only provides"),
-        ({"value_network": TensorDictModule(lambda x: x, [("next", "observation")], ["v"])},
-         r"value_network reads"),
+        (
+            {"reward_network": TensorDictModule(lambda x: x, ["obs"], ["reward"])},
+            r"reward_network reads \['obs'\], but the estimator only provides",
+        ),
+        (
+            {"value_network": TensorDictModule(lambda x: x, [("next", "observation")], ["v"])},
+            r"value_network reads",
+        ),
         ({"actor_network": torch.nn.Linear(3, 1)}, r"actor_network must be a TensorDict module"),
         ({"value_network": None}, r"horizon > 0 needs a value_network"),
         ({"gamma_model": torch.nn.Linear(3, 3)}, r"gamma_model must be a GammaModelModule"),
