@@ -15,35 +15,17 @@ import sys
 from pathlib import Path
 
 import torch
-from torchrl.objectives import SoftUpdate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _sac_setup import make_sac, sac_step_fn, transitions  # noqa: E402
 from _timing import interleaved_ms  # noqa: E402
 
-from torchrl_gamma import FlowGammaModel, GammaModelLoss, GANGammaModel  # noqa: E402
+from torchrl_gamma import FlowGammaModel, GammaModelLoss, GammaModelTrainer, GANGammaModel  # noqa: E402
 
 
 def gamma_step_fn(loss, td):
-    gan = loss.objective in ("gan", "lsgan")
-    model = loss.gamma_model
-    opt = torch.optim.Adam(model.generator_parameters() if gan else model.parameters(), 1e-4)
-    opt_d = torch.optim.Adam(model.discriminator.parameters(), 1e-4) if gan else None
-    updater = SoftUpdate(loss, tau=5e-3)
-
-    def step():
-        out = loss(td)
-        total = out["loss_gamma_model"] + (out["loss_discriminator"] if gan else 0.0)
-        opt.zero_grad(set_to_none=True)
-        if gan:
-            opt_d.zero_grad(set_to_none=True)
-        total.backward()
-        opt.step()
-        if gan:
-            opt_d.step()
-        updater.step()
-
-    return step
+    trainer = GammaModelTrainer(loss, lr=1e-4, tau=5e-3)
+    return lambda: trainer.step(td)
 
 
 def bench(obs_dim, act_dim, smoke):

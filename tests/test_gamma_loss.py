@@ -316,3 +316,84 @@ def test_discount_schedule_drives_the_loss():
     assert float(loss.gamma) == pytest.approx(0.99) and resumed.step() == pytest.approx(0.99)
     with pytest.raises(ValueError, match=r"end .* must lie in \[0, 1\)"):
         DiscountSchedule(loss, start=0.5, end=1.0, burn_in_steps=1)
+
+
+# ------------------------------------------------------------------- trainer
+def test_trainer_steps_model_and_target():
+    from torchrl_gamma import GammaModelTrainer
+
+    model = flow()
+    loss = GammaModelLoss(model, actor_network=actor(), gamma=0.8, objective="mle")
+    trainer = GammaModelTrainer(loss, lr=1e-2, tau=0.5)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    target_before = loss.target_gamma_model_params.clone()
+    out = trainer.step(batch(32))
+    assert not out["loss_gamma_model"].requires_grad and trainer.num_updates == 1
+    changed = [
+        not torch.equal(before[k], v)
+        for k, v in model.state_dict().items()
+        if v.is_floating_point() and "param." not in k
+    ]
+    assert all(changed)
+    assert not torch.equal(
+        target_before["transform", "_transforms", "0", "transform_net", "net", "0", "weight"],
+        loss.target_gamma_model_params[
+            "transform", "_transforms", "0", "transform_net", "net", "0", "weight"
+        ],
+    )
+
+
+def test_trainer_gan_uses_two_optimizers():
+    from torchrl_gamma import GammaModelTrainer
+
+    model = gan()
+    loss = GammaModelLoss(model, actor_network=actor(), gamma=0.8, objective="gan", num_samples=4)
+    trainer = GammaModelTrainer(loss, lr=1e-2, discriminator_lr=1e-3, betas=(0.5, 0.9))
+    gen = {id(p) for g in trainer.optimizer.param_groups for p in g["params"]}
+    disc = {id(p) for g in trainer.discriminator_optimizer.param_groups for p in g["params"]}
+    assert gen == {id(p) for p in model.generator.parameters()}
+    assert disc == {id(p) for p in model.discriminator.parameters()}
+    assert trainer.discriminator_optimizer.param_groups[0]["lr"] == 1e-3
+    d_before = [p.clone() for p in model.discriminator.parameters()]
+    out = trainer.step(batch(16))
+    assert "loss_discriminator" in out.keys()
+    assert any(
+        not torch.equal(a, b)
+        for a, b in zip(d_before, model.discriminator.parameters(), strict=True)
+    )
+
+
+def test_trainer_state_dict_round_trip_and_schedule():
+    from torchrl_gamma import GammaModelTrainer
+
+    loss = GammaModelLoss(flow(), actor_network=actor(), gamma=0.9, objective="mle")
+    schedule = DiscountSchedule(loss, start=0.5, end=0.9, burn_in_steps=1, ramp_steps=2)
+    trainer = GammaModelTrainer(loss, schedule=schedule)
+    seen = []
+    for _ in range(4):
+        trainer.step(batch(8))
+        seen.append(float(loss.gamma))
+    assert seen == pytest.approx([0.5, 0.5, 0.7, 0.9])
+    state = trainer.state_dict()
+    loss2 = GammaModelLoss(flow(), actor_network=actor(), gamma=0.9, objective="mle")
+    loss2.load_state_dict(loss.state_dict())
+    trainer2 = GammaModelTrainer(
+        loss2, schedule=DiscountSchedule(loss2, start=0.5, end=0.9, burn_in_steps=1, ramp_steps=2)
+    )
+    trainer2.load_state_dict(state)
+    assert trainer2.num_updates == 4 and trainer2.schedule.step_count == 4
+    assert float(loss2.gamma) == pytest.approx(0.9)
+    assert (
+        trainer2.optimizer.state_dict()["state"].keys()
+        == trainer.optimizer.state_dict()["state"].keys()
+    )
+
+
+def test_trainer_bad_arguments():
+    from torchrl_gamma import GammaModelTrainer
+
+    loss = GammaModelLoss(flow(), actor_network=actor(), gamma=0.9, objective="mle")
+    with pytest.raises(ValueError, match=r"tau must be in \(0, 1\], got 0"):
+        GammaModelTrainer(loss, tau=0)
+    with pytest.raises(ValueError, match="loss must be a GammaModelLoss"):
+        GammaModelTrainer(torch.nn.Linear(2, 2))

@@ -18,9 +18,8 @@ about 1 nat away. So a tolerance below those neighbours' distances means "learnt
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.objectives import SoftUpdate
 
-from torchrl_gamma import FlowGammaModel, GammaModelLoss, GANGammaModel
+from torchrl_gamma import FlowGammaModel, GammaModelLoss, GammaModelTrainer, GANGammaModel
 from torchrl_gamma.validation import LinearGaussianSystem
 
 SIGMA = 0.1
@@ -62,23 +61,9 @@ def train(model, objective, gamma, steps, *, tau, lr, batch, num_samples=1, beta
         sigma=SIGMA,
         num_samples=num_samples,
     )
-    updater = SoftUpdate(loss, tau=tau)
-    gan = objective in ("gan", "lsgan")
-    opt_g = torch.optim.Adam(
-        model.generator_parameters() if gan else loss.parameters(), lr, betas=betas
-    )
-    opt_d = torch.optim.Adam(model.discriminator.parameters(), lr, betas=betas) if gan else None
+    trainer = GammaModelTrainer(loss, lr=lr, betas=betas, tau=tau)
     for _ in range(steps):
-        out = loss(transitions(system, batch))
-        total = out["loss_gamma_model"] + (out["loss_discriminator"] if gan else 0.0)
-        opt_g.zero_grad()
-        if gan:
-            opt_d.zero_grad()
-        total.backward()
-        opt_g.step()
-        if gan:
-            opt_d.step()
-        updater.step()
+        trainer.step(transitions(system, batch))
     return system
 
 

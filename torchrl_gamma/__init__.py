@@ -7,26 +7,37 @@ Prediction", NeurIPS 2020.
 from torchrl_gamma import functional
 from torchrl_gamma.functional import negative_binomial_pmf, rollout_weights, terminal_weight
 from torchrl_gamma.modules import (
+    AnalyticReward,
     FlowGammaModel,
     GammaModelModule,
     GANGammaModel,
+    NormalizedGammaModel,
+    PendulumReward,
+    RewardModel,
+    RewardModelLoss,
     StateParameterization,
     gamma_rollout,
 )
-from torchrl_gamma.objectives import DiscountSchedule, GammaModelLoss
+from torchrl_gamma.objectives import DiscountSchedule, GammaModelLoss, GammaModelTrainer
 from torchrl_gamma.value import GammaMVEEstimator, SACPolicy, SACSoftValue
 
 __version__ = "0.1.0.dev0"
 
 __all__ = [
+    "AnalyticReward",
+    "PendulumReward",
+    "RewardModel",
+    "RewardModelLoss",
     "GammaMVEEstimator",
     "SACPolicy",
     "SACSoftValue",
     "DiscountSchedule",
     "GammaModelLoss",
+    "GammaModelTrainer",
     "FlowGammaModel",
     "GANGammaModel",
     "GammaModelModule",
+    "NormalizedGammaModel",
     "StateParameterization",
     "gamma_rollout",
     "functional",

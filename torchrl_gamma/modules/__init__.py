@@ -3,14 +3,25 @@
 from torchrl_gamma.modules.base import GammaModelModule
 from torchrl_gamma.modules.flow import FlowGammaModel, MaskFreeRQSplineCoupling
 from torchrl_gamma.modules.gan import GANGammaModel
-from torchrl_gamma.modules.parameterization import StateParameterization
+from torchrl_gamma.modules.parameterization import NormalizedGammaModel, StateParameterization
+from torchrl_gamma.modules.reward import (
+    AnalyticReward,
+    PendulumReward,
+    RewardModel,
+    RewardModelLoss,
+)
 from torchrl_gamma.modules.rollout import gamma_rollout
 
 __all__ = [
+    "AnalyticReward",
+    "PendulumReward",
+    "RewardModel",
+    "RewardModelLoss",
     "FlowGammaModel",
     "GANGammaModel",
     "GammaModelModule",
     "MaskFreeRQSplineCoupling",
+    "NormalizedGammaModel",
     "StateParameterization",
     "gamma_rollout",
 ]

@@ -20,8 +20,7 @@ from torch.nn import functional as F
 from torchrl.modules import MLP
 
 from torchrl_gamma._checks import check_positive_int
-from torchrl_gamma.modules.base import GammaModelModule
-from torchrl_gamma.modules.parameterization import StateParameterization
+from torchrl_gamma.modules.parameterization import NormalizedGammaModel
 
 __all__ = ["FlowGammaModel", "MaskFreeRQSplineCoupling"]
 
@@ -97,7 +96,7 @@ class MaskFreeRQSplineCoupling(PiecewiseRationalQuadraticCouplingTransform):
         return torch.where(inside, out, inputs), torch.where(inside, logabsdet, 0.0)
 
 
-class FlowGammaModel(GammaModelModule):
+class FlowGammaModel(NormalizedGammaModel):
     r"""Conditional neural-spline-flow γ-model: an invertible map from N(0, I) to μ(·|s, a).
 
     .. math::
@@ -156,6 +155,7 @@ class FlowGammaModel(GammaModelModule):
             in_keys=in_keys,
             out_keys=out_keys,
             validate_args=validate_args,
+            delta=delta,
         )
         num_layers = check_positive_int(num_layers, "num_layers")
         num_bins = check_positive_int(num_bins, "num_bins")
@@ -164,7 +164,6 @@ class FlowGammaModel(GammaModelModule):
         hidden = [check_positive_int(h, "hidden_sizes entry") for h in hidden_sizes]
         if not hidden:
             raise ValueError("hidden_sizes must list at least one hidden layer size, got ()")
-        self.param = StateParameterization(observation_dim, delta=delta)
         context_dim = observation_dim + action_dim
 
         def make_net(in_features, out_features):
@@ -178,19 +177,6 @@ class FlowGammaModel(GammaModelModule):
                 mask = torchutils.create_alternating_binary_mask(observation_dim, even=i % 2 == 0)
             layers.append(MaskFreeRQSplineCoupling(mask, make_net, num_bins, float(tail_bound)))
         self.transform = CompositeTransform(layers)
-
-    # normalisation -------------------------------------------------------------
-    @property
-    def delta(self) -> bool:
-        return self.param.delta
-
-    def set_normalization(self, obs_loc=None, obs_scale=None, target_loc=None, target_scale=None):
-        """Set the fixed normalisation statistics; see :meth:`StateParameterization.set`."""
-        self.param.set(obs_loc, obs_scale, target_loc, target_scale)
-
-    def fit_normalization(self, observation: torch.Tensor) -> None:
-        """Set the normalisation from data; see :meth:`StateParameterization.fit`."""
-        self.param.fit(observation)
 
     # flow ------------------------------------------------------------------------
     def _sample(self, observation, action, num_samples):
@@ -209,6 +195,3 @@ class FlowGammaModel(GammaModelModule):
         z, logabsdet = self.transform(u, context=context)
         base = -0.5 * (z.pow(2).sum(-1) + self.observation_dim * _LOG_2PI)
         return base + logabsdet - self.param.log_abs_det()
-
-    def extra_repr(self) -> str:
-        return super().extra_repr() + f", delta={self.delta}"

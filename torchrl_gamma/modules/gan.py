@@ -10,13 +10,12 @@ from torch import nn
 from torchrl.modules import MLP
 
 from torchrl_gamma._checks import check_positive_int
-from torchrl_gamma.modules.base import GammaModelModule
-from torchrl_gamma.modules.parameterization import StateParameterization
+from torchrl_gamma.modules.parameterization import NormalizedGammaModel
 
 __all__ = ["GANGammaModel"]
 
 
-class GANGammaModel(GammaModelModule):
+class GANGammaModel(NormalizedGammaModel):
     r"""Adversarial γ-model (Janner et al. 2020, Algorithm 1).
 
     .. math::
@@ -66,10 +65,10 @@ class GANGammaModel(GammaModelModule):
             in_keys=in_keys,
             out_keys=out_keys,
             validate_args=validate_args,
+            delta=delta,
         )
         self.noise_dim = check_positive_int(noise_dim, "noise_dim")
         hidden = [check_positive_int(h, "hidden_sizes entry") for h in hidden_sizes]
-        self.param = StateParameterization(observation_dim, delta=delta)
         context_dim = observation_dim + action_dim
         self.generator = MLP(
             in_features=self.noise_dim + context_dim,
@@ -83,18 +82,6 @@ class GANGammaModel(GammaModelModule):
             num_cells=hidden,
             activation_class=nn.LeakyReLU,
         )
-
-    @property
-    def delta(self) -> bool:
-        return self.param.delta
-
-    def set_normalization(self, obs_loc=None, obs_scale=None, target_loc=None, target_scale=None):
-        """Set the fixed normalisation statistics; see :meth:`StateParameterization.set`."""
-        self.param.set(obs_loc, obs_scale, target_loc, target_scale)
-
-    def fit_normalization(self, observation: torch.Tensor) -> None:
-        """Set the normalisation from data; see :meth:`StateParameterization.fit`."""
-        self.param.fit(observation)
 
     def generator_parameters(self):
         """Parameters of the generator only (not the discriminator)."""
@@ -121,4 +108,4 @@ class GANGammaModel(GammaModelModule):
         return self.discriminator(x).squeeze(-1)
 
     def extra_repr(self) -> str:
-        return super().extra_repr() + f", noise_dim={self.noise_dim}, delta={self.delta}"
+        return super().extra_repr() + f", noise_dim={self.noise_dim}"

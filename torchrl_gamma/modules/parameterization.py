@@ -7,7 +7,9 @@ import math
 import torch
 from torch import nn
 
-__all__ = ["StateParameterization"]
+from torchrl_gamma.modules.base import GammaModelModule
+
+__all__ = ["NormalizedGammaModel", "StateParameterization"]
 
 
 class StateParameterization(nn.Module):
@@ -108,3 +110,32 @@ class StateParameterization(nn.Module):
 
     def extra_repr(self) -> str:
         return f"delta={self.delta}"
+
+
+class NormalizedGammaModel(GammaModelModule):
+    """A :class:`GammaModelModule` that generates in a normalised space (``self.param``).
+
+    Base of the flow and GAN γ-models: holds a :class:`StateParameterization` and exposes
+    ``delta``, ``set_normalization`` and ``fit_normalization``. Keyword arguments other than
+    ``delta`` go to :class:`GammaModelModule`.
+    """
+
+    def __init__(self, observation_dim: int, action_dim: int, *, delta: bool = False, **kwargs):
+        super().__init__(observation_dim, action_dim, **kwargs)
+        self.param = StateParameterization(observation_dim, delta=delta)
+
+    @property
+    def delta(self) -> bool:
+        """Whether the model generates ``s_e - s`` rather than ``s_e``."""
+        return self.param.delta
+
+    def set_normalization(self, obs_loc=None, obs_scale=None, target_loc=None, target_scale=None):
+        """Set the fixed normalisation statistics; see :meth:`StateParameterization.set`."""
+        self.param.set(obs_loc, obs_scale, target_loc, target_scale)
+
+    def fit_normalization(self, observation: torch.Tensor) -> None:
+        """Set the normalisation from data; see :meth:`StateParameterization.fit`."""
+        self.param.fit(observation)
+
+    def extra_repr(self) -> str:
+        return super().extra_repr() + f", delta={self.delta}"

@@ -2,5 +2,6 @@
 
 from torchrl_gamma.objectives.gamma_loss import GammaModelLoss
 from torchrl_gamma.objectives.schedule import DiscountSchedule
+from torchrl_gamma.objectives.trainer import GammaModelTrainer
 
-__all__ = ["DiscountSchedule", "GammaModelLoss"]
+__all__ = ["DiscountSchedule", "GammaModelLoss", "GammaModelTrainer"]
