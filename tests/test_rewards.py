@@ -29,15 +29,21 @@ def test_pendulum_reward_matches_gymnasium():
         batch_size=[300],
     )
     got = PendulumReward()(td)["reward"][:, 0].double()
-    torch.testing.assert_close(got, torch.tensor(rewards, dtype=torch.float64), atol=1e-4, rtol=1e-5)
+    torch.testing.assert_close(
+        got, torch.tensor(rewards, dtype=torch.float64), atol=1e-4, rtol=1e-5
+    )
 
 
 def test_analytic_reward_shapes():
     r = AnalyticReward(lambda o, a: o.sum(-1, keepdim=True))
-    td = r(TensorDict(observation=torch.ones(2, 5, 3), action=torch.ones(2, 5, 1), batch_size=[2, 5]))
+    td = r(
+        TensorDict(observation=torch.ones(2, 5, 3), action=torch.ones(2, 5, 1), batch_size=[2, 5])
+    )
     assert td["reward"].shape == (2, 5, 1)
     bad = AnalyticReward(lambda o, a: o)
-    with pytest.raises(ValueError, match=r"reward function returned shape \[4, 3\], expected \[4\]"):
+    with pytest.raises(
+        ValueError, match=r"reward function returned shape \[4, 3\], expected \[4\]"
+    ):
         bad(TensorDict(observation=torch.ones(4, 3), action=torch.ones(4, 1), batch_size=[4]))
     with pytest.raises(ValueError, match="fn must be callable"):
         AnalyticReward(3)
@@ -69,8 +75,9 @@ def test_reward_model_learns_and_gradients_reach_only_it():
 def test_reward_model_loss_keys():
     loss = RewardModelLoss(RewardModel(3, 1, hidden_sizes=(8,)))
     assert loss.tensor_keys.reward == ("next", "reward")
-    td = TensorDict({"observation": torch.randn(4, 3), "action": torch.randn(4, 1),
-                     "r": torch.randn(4, 1)}, [4])
+    td = TensorDict(
+        {"observation": torch.randn(4, 3), "action": torch.randn(4, 1), "r": torch.randn(4, 1)}, [4]
+    )
     with pytest.raises(KeyError, match="could not find the reward key"):
         loss(td)
     loss.set_keys(reward="r")

@@ -234,7 +234,7 @@ class GammaMVEEstimator(TD0Estimator):
         est = cls(
             gamma_model=gamma_model,
             actor_network=SACPolicy(loss, log_prob_key=log_prob_key),
-            value_network=SACSoftValue(loss),
+            value_network=SACSoftValue(loss, log_prob_key=log_prob_key),
             reward_network=reward_network,
             gamma=gamma,
             model_gamma=model_gamma,
@@ -331,7 +331,7 @@ class GammaMVEEstimator(TD0Estimator):
                 exploration_type=None,
             )[0]  # [M, *B, H]
             rewards = self._call(self.reward_network, rollout.copy())  # [M, *B, H]
-            last = rollout[..., -1].select(keys.observation).copy()
+            last = rollout[..., -1].copy()  # s_H with a_H: a value module may reuse the action
             with (
                 target_params.to_module(self.value_network, preserve_module_state=False)
                 if target_params is not None

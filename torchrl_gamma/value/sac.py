@@ -54,12 +54,16 @@ class SACSoftValue(TensorDictModuleBase):
       ``a ~ π(s)``, with the target critics — the quantity SACLoss itself bootstraps on.
     * version 1: the target value network :math:`\bar V(s)`.
 
-    Writes ``loss.tensor_keys.value`` (``[*B, 1]``).
+    Writes ``loss.tensor_keys.value`` (``[*B, 1]``). For v2, an action already in the input
+    together with its log-probability (``log_prob_key``, as :class:`SACPolicy` writes them) is
+    reused instead of drawing a new one: γ-MVE evaluates V and r_π at the same (s_H, a_H),
+    which saves an actor pass and cancels the entropy term of ``V - r_π`` exactly.
     """
 
-    def __init__(self, loss) -> None:
+    def __init__(self, loss, log_prob_key="action_log_prob") -> None:
         super().__init__()
         self.__dict__["loss"] = loss
+        self.log_prob_key = log_prob_key
         self.version = loss._version
         if self.version == 1:
             self.in_keys = list(loss.value_network.in_keys)
@@ -75,7 +79,10 @@ class SACSoftValue(TensorDictModuleBase):
                 loss.value_network(td)
             tensordict.set(self.out_keys[0], td.get(loss.tensor_keys.value))
             return tensordict
-        action, log_prob = _sample_with_log_prob(loss, tensordict)
+        action = tensordict.get(loss.tensor_keys.action, None)
+        log_prob = tensordict.get(self.log_prob_key, None)
+        if action is None or log_prob is None:
+            action, log_prob = _sample_with_log_prob(loss, tensordict)
         td = tensordict.select(*loss.qvalue_network.in_keys, strict=False).copy()
         td.set(loss.tensor_keys.action, action)
         target = loss.target_qvalue_network_params.data
