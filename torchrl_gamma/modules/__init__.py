@@ -3,6 +3,7 @@
 from torchrl_gamma.modules.base import GammaModelModule
 from torchrl_gamma.modules.flow import FlowGammaModel, MaskFreeRQSplineCoupling
 from torchrl_gamma.modules.gan import GANGammaModel
+from torchrl_gamma.modules.gaussian import GaussianGammaModel
 from torchrl_gamma.modules.parameterization import NormalizedGammaModel, StateParameterization
 from torchrl_gamma.modules.reward import (
     AnalyticReward,
@@ -19,6 +20,7 @@ __all__ = [
     "RewardModelLoss",
     "FlowGammaModel",
     "GANGammaModel",
+    "GaussianGammaModel",
     "GammaModelModule",
     "MaskFreeRQSplineCoupling",
     "NormalizedGammaModel",

@@ -215,15 +215,19 @@ class GammaMVEEstimator(TD0Estimator):
         critics and current α for v2, the target value network for v1), the policy is the
         loss's actor, and r_π carries the entropy bonus ``-α log π`` with SAC's current α.
         Then ``loss.make_value_estimator(est)`` makes ``loss(td)`` train the critics on γ-MVE
-        targets; ``gamma`` defaults to the loss's own.
+        targets; ``gamma`` defaults to the discount of the loss's current value estimator
+        (e.g. set by ``loss.make_value_estimator(ValueEstimators.TD0, gamma=...)``), else 0.99.
 
         Example:
             >>> # est = GammaMVEEstimator.from_sac_loss(loss, gamma_model=model,
             >>> #     reward_network=reward, model_gamma=0.8, horizon=1)
             >>> # loss.make_value_estimator(est)
         """
-        if gamma is None:
-            gamma = float(getattr(loss, "gamma", 0.99))
+        if gamma is None:  # the loss's current estimator's discount, else TorchRL's default
+            current = loss.__dict__.get("_value_estimator") or getattr(
+                loss, "_value_estimator", None
+            )
+            gamma = float(current.gamma) if hasattr(current, "gamma") else 0.99
         keys = loss.tensor_keys
         obs_keys = list(loss.actor_network.in_keys)
         if len(obs_keys) != 1:

@@ -1,0 +1,592 @@
+"""Shared pieces of the SAC and SAC + γ-MVE recipes: builders, the update step, checkpoints.
+
+Both recipes run :func:`train`; they differ only in ``cfg.value_target`` (``td0`` or ``gmve``),
+so that comparisons differ only in the value target. Everything is TorchRL: ``Collector`` /
+``MultiSyncCollector``, ``ReplayBuffer``, ``SACLoss``, ``SoftUpdate``, ``get_logger``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.envs import ExplorationType, set_exploration_type
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
+from torchrl.record.loggers import get_logger
+from tqdm import tqdm
+
+from torchrl_gamma import (
+    DiscountSchedule,
+    FlowGammaModel,
+    GammaModelLoss,
+    GammaModelTrainer,
+    GammaMVEEstimator,
+    GANGammaModel,
+    GaussianGammaModel,
+    RewardModel,
+    RewardModelLoss,
+)
+from torchrl_gamma.envs import ENVIRONMENTS, make_env, reward_module_for
+
+CHECKPOINT_VERSION = 1
+# Config sections whose change makes a checkpoint unusable (network shapes, what is trained).
+FINGERPRINT_KEYS = ("env", "value_target", "network", "gamma_model", "gmve", "replay_buffer")
+
+
+class ConfigError(ValueError):
+    """An impossible configuration, caught before training starts."""
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be used (corrupt, or from another configuration)."""
+
+
+# ----------------------------------------------------------------------------- config
+def validate_config(cfg: DictConfig) -> None:
+    """Fail fast, with the fix, on settings that cannot work."""
+    if cfg.env.name not in ENVIRONMENTS:
+        raise ConfigError(
+            f"unknown env {cfg.env.name!r}; available: {sorted(ENVIRONMENTS)} (e.g. env=pendulum)"
+        )
+    if cfg.value_target not in ("gmve", "td0"):
+        raise ConfigError(f"value_target must be 'gmve' or 'td0', got {cfg.value_target!r}")
+    if cfg.device not in ("auto", "cpu", "cuda"):
+        raise ConfigError(f"device must be auto, cpu or cuda, got {cfg.device!r}")
+    if cfg.device == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("device=cuda but no CUDA device is available; use device=auto or cpu")
+    c = cfg.collector
+    if not 0 <= c.init_random_frames < c.total_frames:
+        raise ConfigError(
+            f"collector.init_random_frames ({c.init_random_frames}) must be >= 0 and below "
+            f"collector.total_frames ({c.total_frames}), or no update would ever run"
+        )
+    if c.frames_per_batch < 1 or c.num_workers < 1:
+        raise ConfigError("collector.frames_per_batch and collector.num_workers must be >= 1")
+    if c.frames_per_batch % c.num_workers:
+        raise ConfigError(
+            f"collector.frames_per_batch ({c.frames_per_batch}) must be a multiple of "
+            f"collector.num_workers ({c.num_workers})"
+        )
+    if cfg.optim.utd_ratio <= 0:
+        raise ConfigError(f"optim.utd_ratio must be > 0, got {cfg.optim.utd_ratio}")
+    if cfg.value_target == "gmve":
+        g, gt = cfg.gmve.model_gamma, cfg.optim.gamma
+        if not 0 <= g <= gt < 1:
+            raise ConfigError(
+                f"need 0 <= gmve.model_gamma <= optim.gamma < 1, got model_gamma={g}, gamma={gt}: "
+                "a γ-model rollout can only be re-weighted to a longer horizon"
+            )
+        if cfg.gamma_model.burn_in_gamma > g:
+            raise ConfigError(
+                f"gamma_model.burn_in_gamma ({cfg.gamma_model.burn_in_gamma}) must be <= "
+                f"gmve.model_gamma ({g}); set gamma_model.burn_in_gamma={g}"
+            )
+        if cfg.gmve.reward not in ("analytic", "learned"):
+            raise ConfigError(f"gmve.reward must be analytic or learned, got {cfg.gmve.reward!r}")
+        if cfg.gmve.reward == "analytic" and ENVIRONMENTS[cfg.env.name].analytic_reward is None:
+            raise ConfigError(
+                f"env {cfg.env.name!r} has no analytic reward module; use gmve.reward=learned"
+            )
+        if cfg.gmve.reward_convention == "arrival" and cfg.gmve.reward == "analytic":
+            raise ConfigError(
+                "the environments' analytic rewards are departure-convention (r(s_t, a_t)); "
+                "gmve.reward_convention=arrival would read them wrongly"
+            )
+        if cfg.gamma_model.type not in ("flow", "gan", "gaussian"):
+            raise ConfigError(
+                f"gamma_model.type must be flow, gan or gaussian, got {cfg.gamma_model.type!r}"
+            )
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def fingerprint(cfg: DictConfig) -> dict:
+    return {
+        k: OmegaConf.to_container(cfg[k], resolve=True)
+        if isinstance(cfg[k], DictConfig)
+        else cfg[k]
+        for k in FINGERPRINT_KEYS
+    }
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)  # noqa: NPY002 - seeds legacy-RNG users (some envs)
+    torch.manual_seed(seed)
+
+
+# --------------------------------------------------------------------------- builders
+def make_sac(env, cfg: DictConfig, device) -> tuple[SACLoss, ProbabilisticActor]:
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    act_spec = env.action_spec
+    act_dim = act_spec.shape[-1]
+    hidden = list(cfg.network.hidden_sizes)
+    actor_net = torch.nn.Sequential(
+        MLP(
+            in_features=obs_dim,
+            out_features=2 * act_dim,
+            num_cells=hidden,
+            activation_class=torch.nn.ReLU,
+        ),
+        NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=1e-4),
+    )
+    actor = ProbabilisticActor(
+        TensorDictModule(actor_net, ["observation"], ["loc", "scale"]),
+        in_keys=["loc", "scale"],
+        spec=act_spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": act_spec.space.low, "high": act_spec.space.high},
+        return_log_prob=False,
+    ).to(device)
+    qvalue = ValueOperator(
+        MLP(
+            in_features=obs_dim + act_dim,
+            out_features=1,
+            num_cells=hidden,
+            activation_class=torch.nn.ReLU,
+        ),
+        in_keys=["observation", "action"],
+    ).to(device)
+    loss = SACLoss(
+        actor,
+        qvalue,
+        num_qvalue_nets=2,
+        action_spec=act_spec,
+        alpha_init=cfg.optim.alpha_init,
+    )
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=cfg.optim.gamma)
+    return loss.to(device), actor
+
+
+def make_gamma_model(cfg: DictConfig, obs_dim: int, act_dim: int):
+    g = cfg.gamma_model
+    common = dict(delta=g.delta, validate_args=False)
+    if g.type == "flow":
+        return FlowGammaModel(
+            obs_dim,
+            act_dim,
+            num_layers=g.num_layers,
+            num_bins=g.num_bins,
+            hidden_sizes=tuple(g.hidden_sizes),
+            **common,
+        )
+    if g.type == "gan":
+        return GANGammaModel(
+            obs_dim, act_dim, noise_dim=g.noise_dim, hidden_sizes=tuple(g.hidden_sizes), **common
+        )
+    return GaussianGammaModel(obs_dim, act_dim, hidden_sizes=tuple(g.hidden_sizes), **common)
+
+
+@dataclass
+class Parts:
+    """Everything the update step touches (and the checkpoint holds)."""
+
+    sac_loss: SACLoss
+    actor: ProbabilisticActor
+    sac_optimizer: torch.optim.Optimizer
+    sac_target_updater: SoftUpdate
+    gamma_loss: GammaModelLoss | None = None
+    gamma_trainer: GammaModelTrainer | None = None
+    reward_loss: RewardModelLoss | None = None
+    reward_optimizer: torch.optim.Optimizer | None = None
+    counters: dict = field(
+        default_factory=lambda: {"sac_updates": 0, "gamma_updates": 0, "reward_updates": 0}
+    )
+
+
+def build_parts(cfg: DictConfig, env, device) -> Parts:
+    sac_loss, actor = make_sac(env, cfg, device)
+    optimizer = torch.optim.Adam(sac_loss.parameters(), lr=cfg.optim.lr)
+    parts = Parts(sac_loss, actor, optimizer, SoftUpdate(sac_loss, tau=cfg.optim.tau))
+    if cfg.value_target == "td0":
+        return parts
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    act_dim = env.action_spec.shape[-1]
+    g = cfg.gamma_model
+    model = make_gamma_model(cfg, obs_dim, act_dim).to(device)
+    parts.gamma_loss = GammaModelLoss(
+        model,
+        actor_network=actor,
+        gamma=cfg.gmve.model_gamma,
+        objective=g.objective,
+        sigma=g.sigma,
+        num_samples=g.num_samples,
+    ).to(device)
+    schedule = DiscountSchedule(
+        parts.gamma_loss,
+        start=g.burn_in_gamma,
+        end=cfg.gmve.model_gamma,
+        burn_in_steps=g.burn_in_steps,
+        ramp_steps=g.ramp_steps,
+    )
+    betas = (0.5, 0.9) if g.type == "gan" else (0.9, 0.999)
+    parts.gamma_trainer = GammaModelTrainer(
+        parts.gamma_loss, lr=g.lr, betas=betas, tau=g.tau, schedule=schedule
+    )
+    if cfg.gmve.reward == "learned":
+        reward = RewardModel(obs_dim, act_dim, hidden_sizes=tuple(cfg.network.hidden_sizes))
+        reward = reward.to(device)
+        parts.reward_loss = RewardModelLoss(reward)
+        parts.reward_optimizer = torch.optim.Adam(
+            parts.reward_loss.parameters(), lr=cfg.gmve.reward_lr
+        )
+    else:
+        reward = reward_module_for(cfg.env.name)
+    estimator = GammaMVEEstimator.from_sac_loss(
+        sac_loss,
+        gamma_model=model,
+        reward_network=reward,
+        model_gamma=cfg.gmve.model_gamma,
+        horizon=cfg.gmve.horizon,
+        num_samples=cfg.gmve.num_samples,
+        reward_convention=cfg.gmve.reward_convention,
+        gamma=cfg.optim.gamma,
+    )
+    sac_loss.make_value_estimator(estimator)
+    return parts
+
+
+# ------------------------------------------------------------------------ update step
+def update(parts: Parts, replay_buffer: ReplayBuffer, cfg: DictConfig) -> dict[str, float]:
+    """One gradient step of Algorithm 3: γ-model (and reward model), then SAC, then targets.
+
+    Returns the detached metrics of this step (losses, α, γ-model diagnostics).
+    """
+    metrics: dict[str, float] = {}
+    if parts.gamma_trainer is not None:
+        batch = replay_buffer.sample(cfg.gamma_model.batch_size)
+        out = parts.gamma_trainer.step(batch)  # on-policy: a' from the current actor
+        metrics.update({f"gamma_model/{k}": float(v) for k, v in out.items()})
+        parts.counters["gamma_updates"] += 1
+    batch = replay_buffer.sample(cfg.replay_buffer.batch_size)
+    if parts.reward_loss is not None:
+        out = parts.reward_loss(batch)
+        parts.reward_optimizer.zero_grad(set_to_none=True)
+        out["loss_reward"].backward()
+        parts.reward_optimizer.step()
+        metrics.update({f"reward_model/{k}": float(v) for k, v in out.items()})
+        parts.counters["reward_updates"] += 1
+    out = parts.sac_loss(batch)
+    total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
+    parts.sac_optimizer.zero_grad(set_to_none=True)
+    total.backward()
+    parts.sac_optimizer.step()
+    parts.sac_target_updater.step()
+    parts.counters["sac_updates"] += 1
+    for key in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy"):
+        metrics[f"sac/{key}"] = float(out[key].detach())
+    return metrics
+
+
+# ------------------------------------------------------------------------ checkpoints
+def save_checkpoint(path: Path, state: dict) -> None:
+    """Atomic: write a temporary file, then rename over the old checkpoint."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path, cfg: DictConfig) -> dict:
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # noqa: BLE001 - any unpickling failure means the file is unusable
+        raise CheckpointError(
+            f"checkpoint {path} is corrupt or unreadable ({type(err).__name__}: {err}); delete it "
+            "to start afresh, or set run_dir to another folder"
+        ) from err
+    if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(
+            f"checkpoint {path} is not a torchrl-gamma recipe checkpoint "
+            f"(version {CHECKPOINT_VERSION})"
+        )
+    saved, now = state["fingerprint"], fingerprint(cfg)
+    if saved != now:
+        diff = sorted(k for k in now if saved.get(k) != now[k])
+        raise CheckpointError(
+            f"checkpoint {path} was written with a different configuration in {diff}: "
+            f"saved {[saved.get(k) for k in diff]}, now {[now[k] for k in diff]}; resume with the "
+            "original settings or use another run_dir"
+        )
+    return state
+
+
+def checkpoint_state(parts: Parts, replay_buffer, frames: int, history: list, logger_state):
+    state = {
+        "version": CHECKPOINT_VERSION,
+        "frames": frames,
+        "counters": dict(parts.counters),
+        "sac_loss": parts.sac_loss.state_dict(),
+        "sac_optimizer": parts.sac_optimizer.state_dict(),
+        "replay_buffer": replay_buffer.state_dict(),
+        "history": history,
+        "logger": logger_state,
+        "rng": {
+            "torch": torch.get_rng_state(),
+            "numpy": np.random.get_state(),  # noqa: NPY002
+            "python": random.getstate(),
+            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+        },
+    }
+    if parts.gamma_loss is not None:
+        state["gamma_loss"] = parts.gamma_loss.state_dict()
+        state["gamma_trainer"] = parts.gamma_trainer.state_dict()
+    if parts.reward_loss is not None:
+        state["reward_loss"] = parts.reward_loss.state_dict()
+        state["reward_optimizer"] = parts.reward_optimizer.state_dict()
+    return state
+
+
+def restore(parts: Parts, replay_buffer, state: dict) -> None:
+    parts.sac_loss.load_state_dict(state["sac_loss"])
+    parts.sac_optimizer.load_state_dict(state["sac_optimizer"])
+    replay_buffer.load_state_dict(state["replay_buffer"])
+    parts.counters.update(state["counters"])
+    if parts.gamma_loss is not None:
+        parts.gamma_loss.load_state_dict(state["gamma_loss"])
+        parts.gamma_trainer.load_state_dict(state["gamma_trainer"])
+    if parts.reward_loss is not None:
+        parts.reward_loss.load_state_dict(state["reward_loss"])
+        parts.reward_optimizer.load_state_dict(state["reward_optimizer"])
+    rng = state["rng"]
+    torch.set_rng_state(rng["torch"])
+    np.random.set_state(rng["numpy"])  # noqa: NPY002
+    random.setstate(rng["python"])
+    if rng["cuda"] is not None and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(rng["cuda"])
+
+
+# --------------------------------------------------------------------------- helpers
+def make_collector(cfg, make_env_fn, actor, total_frames, init_random_frames, device):
+    kwargs = dict(
+        frames_per_batch=cfg.collector.frames_per_batch,
+        total_frames=total_frames,
+        init_random_frames=init_random_frames,
+        device=device,
+    )
+    if cfg.collector.num_workers > 1:
+        return MultiSyncCollector([make_env_fn] * cfg.collector.num_workers, actor, **kwargs)
+    return Collector(make_env_fn(), actor, auto_register_policy_transforms=True, **kwargs)
+
+
+@torch.no_grad()
+def evaluate(env, actor, episodes: int) -> float:
+    """Mean return of deterministic episodes (mode of the policy)."""
+    returns = []
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(episodes):
+            td = env.rollout(10_000, actor, break_when_any_done=True)
+            returns.append(float(td["next", "reward"].sum()))
+    return float(np.mean(returns))
+
+
+def make_logger(cfg, run_dir: Path, state=None):
+    backend = cfg.logger.backend
+    kwargs = {}
+    if backend == "wandb":
+        os.environ.setdefault("WANDB_SILENT", "true")
+        kwargs = {
+            "mode": cfg.logger.mode,
+            "project": cfg.logger.project,
+            "dir": str(run_dir),
+            "config": OmegaConf.to_container(cfg, resolve=True),
+        }
+    elif backend not in ("csv", "tensorboard"):
+        raise ConfigError(f"logger.backend must be wandb, csv or tensorboard, got {backend!r}")
+    name = f"{cfg.name}-{cfg.env.name}-seed{cfg.seed}"
+    return get_logger(
+        backend, logger_name=str(run_dir / "logs"), experiment_name=name, state_dict=state, **kwargs
+    )
+
+
+def plot_history(history: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    train = [
+        (h["frames"], h["train/episode_return"]) for h in history if "train/episode_return" in h
+    ]
+    evals = [(h["frames"], h["eval/return"]) for h in history if "eval/return" in h]
+    if train:
+        ax.plot(*zip(*train, strict=True), ".", alpha=0.4, label="train episodes")
+    if evals:
+        ax.plot(*zip(*evals, strict=True), "o-", label="deterministic evaluation")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("return")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------- training
+def train(cfg: DictConfig, *, stop_after_frames: int | None = None) -> dict:
+    """Run the recipe described by ``cfg``; returns a summary (paths, counters, returns).
+
+    ``stop_after_frames`` ends the run right after the first checkpoint at or past that many
+    frames, without the final checkpoint — it simulates a killed run (tests use it).
+    """
+    validate_config(cfg)
+    device = resolve_device(cfg.device)
+    run_dir = Path(cfg.run_dir)
+    ckpt_path = run_dir / "checkpoints" / "last.pt"
+    state = None
+    if cfg.resume:
+        if not ckpt_path.exists():
+            raise CheckpointError(f"resume=true but there is no checkpoint at {ckpt_path}")
+        state = load_checkpoint(ckpt_path, cfg)
+    elif ckpt_path.exists():
+        raise CheckpointError(
+            f"{ckpt_path} exists: pass resume=true to continue that run, or choose another "
+            "run_dir (refusing to overwrite it silently)"
+        )
+    seed_everything(cfg.seed)
+    torch.set_num_threads(max(1, torch.get_num_threads()))
+
+    def make_env_fn():
+        return make_env(cfg.env.name, seed=cfg.seed, device="cpu")
+
+    env, eval_env = make_env_fn(), make_env(cfg.env.name, seed=cfg.seed + 10_000)
+    parts = build_parts(cfg, env, device)
+    replay_buffer = ReplayBuffer(
+        storage=LazyTensorStorage(cfg.replay_buffer.size, device=device),
+        batch_size=cfg.replay_buffer.batch_size,
+    )
+    history: list[dict] = []
+    frames = 0
+    if state is not None:
+        restore(parts, replay_buffer, state)
+        frames, history = state["frames"], state["history"]
+    if cfg.compile:
+        parts.sac_loss.forward = torch.compile(parts.sac_loss.forward)
+    logger = make_logger(cfg, run_dir, state["logger"] if state is not None else None)
+    total = cfg.collector.total_frames
+    collector = make_collector(
+        cfg,
+        make_env_fn,
+        parts.actor,
+        total - frames,
+        max(0, cfg.collector.init_random_frames - frames),
+        device,
+    )
+    updates_per_frame = cfg.optim.utd_ratio
+    normalization_fitted = state is not None
+    next_eval = (frames // cfg.logger.eval_every + 1) * cfg.logger.eval_every
+    next_ckpt = (frames // cfg.checkpoint.every + 1) * cfg.checkpoint.every
+    start, last_metrics, owed = time.perf_counter(), {}, 0.0
+    stopped = False
+    bar = tqdm(
+        total=total,
+        initial=frames,
+        desc=f"{cfg.name} {cfg.env.name}",
+        unit="frame",
+        dynamic_ncols=True,
+        disable=os.environ.get("TQDM_DISABLE") == "1",
+    )
+    for data in collector:
+        data = data.reshape(-1)
+        replay_buffer.extend(data)
+        n = data.numel()
+        frames += n
+        bar.update(n)
+        record = {"frames": frames}
+        done = data["next", "done"].squeeze(-1)
+        if done.any():
+            record["train/episode_return"] = float(data["next", "episode_reward"][done].mean())
+        if frames >= cfg.collector.init_random_frames:
+            if parts.gamma_loss is not None and not normalization_fitted:
+                parts.gamma_loss.gamma_model.fit_normalization(
+                    replay_buffer[: len(replay_buffer)]["observation"]
+                )
+                parts.gamma_loss.target_gamma_model_params.update(
+                    parts.gamma_loss.gamma_model_params.data.clone()
+                )
+                normalization_fitted = True
+            owed += n * updates_per_frame
+            steps = int(math.floor(owed))
+            owed -= steps
+            for _ in range(steps):
+                last_metrics = update(parts, replay_buffer, cfg)
+            collector.update_policy_weights_()
+            record.update(last_metrics)
+        if frames >= next_eval:
+            record["eval/return"] = evaluate(eval_env, parts.actor, cfg.logger.eval_episodes)
+            next_eval += cfg.logger.eval_every
+        record["time/fps"] = frames / max(time.perf_counter() - start, 1e-9)
+        record.update({f"counters/{k}": v for k, v in parts.counters.items()})
+        history.append(record)
+        for key, value in record.items():
+            if key != "frames":
+                logger.log_scalar(key, value, step=frames)
+        bar.set_postfix(
+            {
+                k.split("/")[-1]: f"{v:.3g}"
+                for k, v in record.items()
+                if k
+                in (
+                    "train/episode_return",
+                    "eval/return",
+                    "sac/loss_qvalue",
+                    "gamma_model/loss_gamma_model",
+                )
+            }
+        )
+        if frames >= next_ckpt or frames >= total:
+            save_checkpoint(
+                ckpt_path,
+                checkpoint_state(parts, replay_buffer, frames, history, logger.state_dict()),
+            )
+            next_ckpt += cfg.checkpoint.every
+            if stop_after_frames is not None and frames >= stop_after_frames:
+                stopped = True
+                break
+    bar.close()
+    collector.shutdown()
+    plot_path = run_dir / "returns.png"
+    plot_history(history, plot_path, f"{cfg.name} on {cfg.env.name} (seed {cfg.seed})")
+    evals = [h["eval/return"] for h in history if "eval/return" in h]
+    summary = {
+        "run_dir": str(run_dir),
+        "checkpoint": str(ckpt_path),
+        "plot": str(plot_path),
+        "logs": str(run_dir / "logs"),
+        "frames": frames,
+        "counters": dict(parts.counters),
+        "final_eval_return": evals[-1] if evals else None,
+        "stopped_early": stopped,
+        "wall_time_s": time.perf_counter() - start,
+        "replay_buffer_size": len(replay_buffer),
+    }
+    if hasattr(logger, "experiment") and cfg.logger.backend == "wandb":
+        logger.experiment.finish()
+    return summary
+
+
+def report(summary: dict) -> None:
+    print(
+        f"\nDone: {summary['frames']} frames in {summary['wall_time_s']:.0f} s, "
+        f"final deterministic return {summary['final_eval_return']}\n"
+        f"  updates:    {summary['counters']}\n"
+        f"  logs:       {summary['logs']}\n"
+        f"  plot:       {summary['plot']}\n"
+        f"  checkpoint: {summary['checkpoint']}"
+    )

@@ -1,0 +1,59 @@
+# SAC + γ-MVE (Janner et al. 2020, Algorithm 3). Every field can be overridden on the command
+# line, e.g.  python recipes/sac_gmve.py env=reacher gmve.horizon=3 seed=2
+defaults:
+  - env: pendulum
+  - gamma_model: flow
+  - _self_
+
+name: sac_gmve            # run name prefix
+value_target: gmve        # gmve: γ-MVE targets (GammaMVEEstimator); td0: SAC's own TD(0) targets
+seed: 0
+device: auto              # auto (CUDA if present) | cpu | cuda
+compile: false            # torch.compile the SAC loss (TorchRL recipes' compile flag)
+resume: false             # continue from ${run_dir}/checkpoints/last.pt
+run_dir: outputs/${name}/${env.name}/seed${seed}
+
+collector:
+  total_frames: 10000     # environment steps
+  frames_per_batch: 200   # steps collected between rounds of updates
+  init_random_frames: 1000  # uniform-random actions first
+  num_workers: 1          # >1: TorchRL MultiSyncCollector, one env process per worker
+
+replay_buffer:
+  size: 200000
+  batch_size: 256         # SAC batch
+
+optim:
+  utd_ratio: 1.0          # gradient steps per environment step
+  lr: 3.0e-4
+  gamma: 0.99             # value discount γ̃
+  tau: 0.005              # target critics' Polyak rate
+  alpha_init: 1.0
+
+network:
+  hidden_sizes: [256, 256]
+
+gmve:
+  model_gamma: 0.8        # γ of the γ-model (paper's control setting)
+  horizon: 1              # H
+  num_samples: 1          # M rollouts per next state
+  reward: analytic        # analytic (the env's known reward) | learned (RewardModel)
+  reward_convention: departure
+  reward_lr: 1.0e-3
+
+logger:
+  backend: wandb          # wandb | csv | tensorboard
+  mode: offline           # wandb mode: offline keeps everything on this machine
+  project: torchrl-gamma
+  eval_every: 2000        # frames between deterministic evaluations
+  eval_episodes: 2
+
+checkpoint:
+  every: 4000             # frames between checkpoints (and one at the end)
+
+hydra:
+  run:
+    dir: ${run_dir}
+  output_subdir: hydra
+  job:
+    chdir: false

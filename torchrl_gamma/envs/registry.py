@@ -1,0 +1,108 @@
+"""The environments of the paper's experiments (Appendix D), as TorchRL envs with their rewards."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import gymnasium as gym
+from torchrl.envs import Compose, DoubleToFloat, GymWrapper, RewardSum, StepCounter, TransformedEnv
+
+from torchrl_gamma.envs.acrobot import acrobot_shaped_reward
+from torchrl_gamma.envs.shaping import DepartureShapedReward
+from torchrl_gamma.modules.reward import AnalyticReward, PendulumReward
+
+__all__ = ["ENVIRONMENTS", "EnvironmentSpec", "make_env", "make_gym_env", "reward_module_for"]
+
+ACROBOT_ID = "torchrl_gamma/ContinuousAcrobot-v0"
+if ACROBOT_ID not in gym.registry:
+    gym.register(
+        id=ACROBOT_ID,
+        entry_point="torchrl_gamma.envs.acrobot:ContinuousAcrobotEnv",
+        max_episode_steps=500,
+    )
+
+
+@dataclass(frozen=True)
+class EnvironmentSpec:
+    """How to build one environment and, if its reward is a known function of (s, a), that."""
+
+    name: str
+    gym_id: str
+    description: str
+    shaping: Callable | None = None  # departure-convention reward replacing the env's own
+    analytic_reward: Callable[[], AnalyticReward] | None = None
+
+    def make_gym(self, **kwargs) -> gym.Env:
+        env = gym.make(self.gym_id, **kwargs)
+        return DepartureShapedReward(env, self.shaping) if self.shaping is not None else env
+
+
+ENVIRONMENTS: dict[str, EnvironmentSpec] = {
+    spec.name: spec
+    for spec in [
+        EnvironmentSpec(
+            "pendulum",
+            "Pendulum-v1",
+            "swing-up, 3-D obs, 1-D torque, 200 steps",
+            analytic_reward=PendulumReward,
+        ),
+        EnvironmentSpec(
+            "mountaincar",
+            "MountainCarContinuous-v0",
+            "2-D obs, 1-D force, shaped reward r = x of the state left, 999 steps",
+            shaping=lambda o: o[0],
+            analytic_reward=lambda: AnalyticReward(lambda o, a: o[..., 0]),
+        ),
+        EnvironmentSpec(
+            "acrobot",
+            ACROBOT_ID,
+            "continuous-torque Acrobot, 6-D obs, shaped reward -cos θ0 - cos(θ0+θ1), 500 steps",
+            analytic_reward=lambda: AnalyticReward(lambda o, a: acrobot_shaped_reward(o)),
+        ),
+        EnvironmentSpec(
+            "reacher",
+            "Reacher-v5",
+            "MuJoCo 2-link arm, 10-D obs; reward paid on the state arrived at: learned reward",
+        ),
+        EnvironmentSpec(
+            "halfcheetah",
+            "HalfCheetah-v5",
+            "MuJoCo, 17-D obs, 6-D action; reward uses x-displacement: learned reward",
+        ),
+    ]
+}
+
+
+def _spec(name: str) -> EnvironmentSpec:
+    if name not in ENVIRONMENTS:
+        raise ValueError(
+            f"unknown environment {name!r}; choose one of {sorted(ENVIRONMENTS)} "
+            "(e.g. env=pendulum on the recipe's command line)"
+        )
+    return ENVIRONMENTS[name]
+
+
+def make_gym_env(name: str, **kwargs) -> gym.Env:
+    """The Gymnasium env (with its shaping) of ``name``."""
+    return _spec(name).make_gym(**kwargs)
+
+
+def make_env(name: str, *, seed: int | None = None, device="cpu") -> TransformedEnv:
+    """TorchRL env for ``name``: float32 observations, step counter, episode return sum."""
+    env = GymWrapper(make_gym_env(name), device=device)
+    env = TransformedEnv(env, Compose(DoubleToFloat(), StepCounter(), RewardSum()))
+    if seed is not None:
+        env.set_seed(seed)
+    return env
+
+
+def reward_module_for(name: str) -> AnalyticReward:
+    """The analytic reward module of ``name`` (departure convention), or a clear error."""
+    spec = _spec(name)
+    if spec.analytic_reward is None:
+        raise ValueError(
+            f"environment {name!r} has no analytic reward of (observation, action) "
+            f"({spec.description}); use the learned reward model (gmve.reward=learned)"
+        )
+    return spec.analytic_reward()
