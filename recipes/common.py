@@ -204,6 +204,7 @@ class Parts:
     gamma_trainer: GammaModelTrainer | None = None
     reward_loss: RewardModelLoss | None = None
     reward_optimizer: torch.optim.Optimizer | None = None
+    gmve_horizon: int = 0  # the configured H; the estimator runs at H = 0 during warm-up
     counters: dict = field(
         default_factory=lambda: {"sac_updates": 0, "gamma_updates": 0, "reward_updates": 0}
     )
@@ -258,6 +259,7 @@ def build_parts(cfg: DictConfig, env, device) -> Parts:
         gamma=cfg.optim.gamma,
     )
     sac_loss.make_value_estimator(estimator)
+    parts.gmve_horizon = cfg.gmve.horizon
     return parts
 
 
@@ -273,6 +275,9 @@ def update(parts: Parts, replay_buffer: ReplayBuffer, cfg: DictConfig) -> dict[s
         out = parts.gamma_trainer.step(batch)  # on-policy: a' from the current actor
         metrics.update({f"gamma_model/{k}": float(v) for k, v in out.items()})
         parts.counters["gamma_updates"] += 1
+    if parts.gamma_trainer is not None:  # γ-MVE targets once the γ-model had its warm-up
+        warm = parts.counters["gamma_updates"] > cfg.gmve.warmup_updates
+        parts.sac_loss.value_estimator.horizon = parts.gmve_horizon if warm else 0
     batch = replay_buffer.sample(cfg.replay_buffer.batch_size)
     if parts.reward_loss is not None:
         out = parts.reward_loss(batch)
@@ -326,9 +331,10 @@ def load_checkpoint(path: Path, cfg: DictConfig) -> dict:
     return state
 
 
-def checkpoint_state(parts: Parts, replay_buffer, frames: int, history: list, logger_state):
+def checkpoint_state(cfg, parts: Parts, replay_buffer, frames: int, history: list, logger_state):
     state = {
         "version": CHECKPOINT_VERSION,
+        "fingerprint": fingerprint(cfg),
         "frames": frames,
         "counters": dict(parts.counters),
         "sac_loss": parts.sac_loss.state_dict(),
@@ -396,19 +402,26 @@ def evaluate(env, actor, episodes: int) -> float:
 
 
 def make_logger(cfg, run_dir: Path, state=None):
+    """TorchRL logger: wandb (offline by default: nothing leaves the machine), csv, tensorboard.
+
+    On resume, csv/tensorboard loggers continue from their saved state; an offline wandb run
+    cannot be resumed (that needs the server), so a new offline run starts, its steps still
+    counted in environment frames.
+    """
     backend = cfg.logger.backend
     kwargs = {}
+    name = f"{cfg.name}-{cfg.env.name}-seed{cfg.seed}"
     if backend == "wandb":
         os.environ.setdefault("WANDB_SILENT", "true")
-        kwargs = {
+        kwargs["wandb_kwargs"] = {
             "mode": cfg.logger.mode,
             "project": cfg.logger.project,
-            "dir": str(run_dir),
             "config": OmegaConf.to_container(cfg, resolve=True),
         }
+        if state is not None and cfg.logger.mode == "offline":
+            state, name = None, name + "-resumed"
     elif backend not in ("csv", "tensorboard"):
         raise ConfigError(f"logger.backend must be wandb, csv or tensorboard, got {backend!r}")
-    name = f"{cfg.name}-{cfg.env.name}-seed{cfg.seed}"
     return get_logger(
         backend, logger_name=str(run_dir / "logs"), experiment_name=name, state_dict=state, **kwargs
     )
@@ -521,7 +534,8 @@ def train(cfg: DictConfig, *, stop_after_frames: int | None = None) -> dict:
                     parts.gamma_loss.gamma_model_params.data.clone()
                 )
                 normalization_fitted = True
-            owed += n * updates_per_frame
+            # one update per frame collected after the random phase (times the UTD ratio)
+            owed += (frames - max(frames - n, cfg.collector.init_random_frames)) * updates_per_frame
             steps = int(math.floor(owed))
             owed -= steps
             for _ in range(steps):
@@ -553,7 +567,7 @@ def train(cfg: DictConfig, *, stop_after_frames: int | None = None) -> dict:
         if frames >= next_ckpt or frames >= total:
             save_checkpoint(
                 ckpt_path,
-                checkpoint_state(parts, replay_buffer, frames, history, logger.state_dict()),
+                checkpoint_state(cfg, parts, replay_buffer, frames, history, logger.state_dict()),
             )
             next_ckpt += cfg.checkpoint.every
             if stop_after_frames is not None and frames >= stop_after_frames:

@@ -8,6 +8,7 @@ from torchrl_gamma import functional
 from torchrl_gamma.functional import negative_binomial_pmf, rollout_weights, terminal_weight
 from torchrl_gamma.modules import (
     AnalyticReward,
+    ClampedGammaModel,
     FlowGammaModel,
     GammaModelModule,
     GANGammaModel,
@@ -25,6 +26,7 @@ from torchrl_gamma.value import GammaMVEEstimator, SACPolicy, SACSoftValue
 __version__ = "0.1.0.dev0"
 
 __all__ = [
+    "ClampedGammaModel",
     "AnalyticReward",
     "PendulumReward",
     "RewardModel",

@@ -40,6 +40,8 @@ gmve:
   reward: analytic        # analytic (the env's known reward) | learned (RewardModel)
   reward_convention: departure
   reward_lr: 1.0e-3
+  warmup_updates: 2000    # TD(0) targets until the γ-model has had this many updates
+  clamp_to_observation_spec: true  # project γ-model samples into the env's observation box
 
 logger:
   backend: wandb          # wandb | csv | tensorboard

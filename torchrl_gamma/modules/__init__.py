@@ -1,6 +1,7 @@
 """TensorDict modules: γ-model generators and rollouts."""
 
 from torchrl_gamma.modules.base import GammaModelModule
+from torchrl_gamma.modules.clamp import ClampedGammaModel
 from torchrl_gamma.modules.flow import FlowGammaModel, MaskFreeRQSplineCoupling
 from torchrl_gamma.modules.gan import GANGammaModel
 from torchrl_gamma.modules.gaussian import GaussianGammaModel
@@ -14,6 +15,7 @@ from torchrl_gamma.modules.reward import (
 from torchrl_gamma.modules.rollout import gamma_rollout
 
 __all__ = [
+    "ClampedGammaModel",
     "AnalyticReward",
     "PendulumReward",
     "RewardModel",

@@ -4,11 +4,11 @@ num_layers: 4
 num_bins: 16
 hidden_sizes: [128, 128]
 delta: true
-objective: density
+objective: mle
 batch_size: 256           # paper: 1024
 num_samples: 1
 sigma: 0.1
-lr: 1.0e-4
+lr: 1.0e-3
 tau: 0.005
 burn_in_gamma: 0.5        # train at this γ first (released code's burn-in) ...
 burn_in_steps: 1000       # ... for this many updates, then ...

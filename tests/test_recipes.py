@@ -1,0 +1,154 @@
+"""Recipes end to end on tiny budgets: updates happen, logs and checkpoints are written,
+resume continues exactly, bad configs and checkpoints fail loudly."""
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "recipes"))
+os.environ["TQDM_DISABLE"] = "1"
+
+import common  # noqa: E402
+
+TINY = [
+    "collector.total_frames=300",
+    "collector.init_random_frames=100",
+    "collector.frames_per_batch=50",
+    "replay_buffer.batch_size=32",
+    "network.hidden_sizes=[32,32]",
+    "gamma_model.hidden_sizes=[16]",
+    "gamma_model.batch_size=32",
+    "gamma_model.burn_in_steps=20",
+    "gamma_model.ramp_steps=20",
+    "logger.backend=csv",
+    "logger.eval_every=150",
+    "logger.eval_episodes=1",
+    "checkpoint.every=150",
+]
+
+
+FLOW_TINY = ["gamma_model.num_layers=2", "gmve.warmup_updates=50"]
+
+
+def config(name="sac_gmve", overrides=(), run_dir=None, flow=True):
+    extra = FLOW_TINY if flow else ["gmve.warmup_updates=50"]
+    with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
+        cfg = compose(name, overrides=[*TINY, *extra, *overrides])
+    if run_dir is not None:
+        cfg.run_dir = str(run_dir)
+    return cfg
+
+
+def test_sac_gmve_smoke(tmp_path):
+    summary = common.train(config(run_dir=tmp_path))
+    c = summary["counters"]
+    # 300 frames, updates start after 100 random frames at UTD 1: 200 of each update
+    assert c["gamma_updates"] == c["sac_updates"] == 200 and c["reward_updates"] == 0
+    assert summary["frames"] == 300 and summary["replay_buffer_size"] == 300
+    assert Path(summary["checkpoint"]).is_file() and Path(summary["plot"]).is_file()
+    csvs = list(Path(summary["logs"]).rglob("*.csv"))
+    names = {f"{p.parent.name}/{p.stem}" for p in csvs}
+    expected = {"sac/loss_qvalue", "sac/alpha", "gamma_model/loss_gamma_model",
+                "gamma_model/log_prob_target_samples", "eval/return", "train/episode_return",
+                "time/fps"}
+    assert expected <= names, names
+    assert summary["final_eval_return"] is not None
+
+
+def test_sac_baseline_smoke_has_no_gamma_model(tmp_path):
+    summary = common.train(config("sac", run_dir=tmp_path))
+    assert summary["counters"]["gamma_updates"] == 0
+    assert summary["counters"]["sac_updates"] == 200
+
+
+def test_learned_reward_and_two_workers(tmp_path):
+    summary = common.train(
+        config(overrides=["gmve.reward=learned", "collector.num_workers=2"], run_dir=tmp_path)
+    )
+    assert summary["counters"]["reward_updates"] == 200
+    assert summary["frames"] == 300
+
+
+def test_mve_preset(tmp_path):
+    cfg = config(overrides=["+preset=mve"], run_dir=tmp_path, flow=False)
+    assert cfg.gmve.model_gamma == 0.0 and cfg.gamma_model.type == "gaussian"
+    summary = common.train(cfg)
+    assert summary["counters"]["gamma_updates"] == 200
+
+
+def test_wandb_offline_logger(tmp_path):
+    summary = common.train(config(overrides=["logger.backend=wandb"], run_dir=tmp_path))
+    assert list(Path(tmp_path).rglob("offline-run-*")), "wandb wrote no offline run"
+    assert summary["frames"] == 300
+
+
+def test_resume_continues_without_lost_or_repeated_frames(tmp_path):
+    cfg = config(run_dir=tmp_path)
+    first = common.train(cfg, stop_after_frames=150)  # "killed" right after the checkpoint
+    assert first["stopped_early"] and first["frames"] == 150
+    state = torch.load(first["checkpoint"], weights_only=False)
+    assert state["frames"] == 150 and state["counters"]["sac_updates"] == 50
+    # parameters restore exactly
+    env = common.make_env("pendulum", seed=0)
+    parts = common.build_parts(cfg, env, torch.device("cpu"))
+    rb = common.ReplayBuffer(storage=common.LazyTensorStorage(1000), batch_size=32)
+    common.restore(parts, rb, state)
+    for key, value in parts.sac_loss.state_dict().items():
+        assert torch.equal(value, state["sac_loss"][key]), key
+    assert len(rb) == 150
+    cfg.resume = True
+    second = common.train(cfg)
+    assert second["frames"] == 300 and second["replay_buffer_size"] == 300
+    assert second["counters"]["sac_updates"] == 200  # 50 before the kill + 150 after
+    history = torch.load(second["checkpoint"], weights_only=False)["history"]
+    frames = [h["frames"] for h in history]
+    assert frames == sorted(set(frames)) and frames[-1] == 300  # no frame counted twice
+
+
+def test_corrupt_and_mismatched_checkpoints_raise(tmp_path):
+    cfg = config(run_dir=tmp_path)
+    common.train(cfg, stop_after_frames=150)
+    with pytest.raises(common.CheckpointError, match="exists: pass resume=true"):
+        common.train(cfg)
+    other = config(overrides=["network.hidden_sizes=[64,64]"], run_dir=tmp_path)
+    other.resume = True
+    with pytest.raises(common.CheckpointError, match=r"different configuration in \['network'\]"):
+        common.train(other)
+    ckpt = Path(tmp_path) / "checkpoints" / "last.pt"
+    ckpt.write_bytes(ckpt.read_bytes()[:1000])
+    cfg.resume = True
+    with pytest.raises(common.CheckpointError, match="corrupt or unreadable"):
+        common.train(cfg)
+
+
+def test_resume_without_checkpoint_raises(tmp_path):
+    cfg = config(run_dir=tmp_path)
+    cfg.resume = True
+    with pytest.raises(common.CheckpointError, match="no checkpoint at"):
+        common.train(cfg)
+
+
+@pytest.mark.parametrize(
+    "overrides,match",
+    [
+        (["gmve.model_gamma=0.995"], r"need 0 <= gmve.model_gamma <= optim.gamma < 1"),
+        (["env=reacher"], r"env 'reacher' has no analytic reward module; use gmve.reward=learned"),
+        (["env.name=cartpole"], r"unknown env 'cartpole'"),
+        (
+            ["collector.init_random_frames=300"],
+            r"init_random_frames \(300\) must be >= 0 and below",
+        ),
+        (["gamma_model.burn_in_gamma=0.9"], r"burn_in_gamma \(0.9\) must be <= gmve.model_gamma"),
+        (["gmve.reward_convention=arrival"], r"analytic rewards are departure-convention"),
+        (["collector.num_workers=3"], r"must be a multiple of collector.num_workers"),
+        (["value_target=mc"], r"value_target must be 'gmve' or 'td0'"),
+    ],
+)
+def test_config_validation(overrides, match, tmp_path):
+    with pytest.raises(common.ConfigError, match=match):
+        common.validate_config(config(overrides=overrides, run_dir=tmp_path))

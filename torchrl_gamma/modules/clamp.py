@@ -1,0 +1,64 @@
+"""`ClampedGammaModel`: keep a γ-model's samples inside the observation space's bounds."""
+
+from __future__ import annotations
+
+import torch
+
+from torchrl_gamma.modules.base import GammaModelModule
+
+__all__ = ["ClampedGammaModel"]
+
+
+class ClampedGammaModel(GammaModelModule):
+    """Wraps a γ-model and clamps its samples to ``[low, high]`` (e.g. an env's bounds).
+
+    A learned γ-model puts some mass outside the states the system can reach (an angular
+    velocity beyond its limit, cos² + sin² ≠ 1 …); rewards and critics evaluated there add
+    noise, not information, to γ-MVE targets. Clamping to the observation space's box is a
+    projection that never moves a reachable state. Infinite bounds are no-ops. It implements
+    only ``sample`` (the extension point), so it has no density; train the inner model, use
+    the wrapper for value expansion.
+
+    Args:
+        gamma_model: the inner γ-model (not registered as a submodule: its parameters stay
+            with whoever trains it).
+        low, high: ``[obs_dim]`` bounds.
+
+    Example:
+        >>> from torchrl_gamma import GaussianGammaModel
+        >>> inner = GaussianGammaModel(2, 1, hidden_sizes=(8,))
+        >>> model = ClampedGammaModel(inner, low=torch.tensor([-1.0, -1.0]), high=torch.ones(2))
+        >>> bool(model.sample(torch.zeros(100, 2) + 5, torch.zeros(100, 1)).abs().max() <= 1)
+        True
+    """
+
+    def __init__(self, gamma_model: GammaModelModule, low, high) -> None:
+        if not isinstance(gamma_model, GammaModelModule):
+            raise ValueError(
+                f"gamma_model must be a GammaModelModule, got {type(gamma_model).__name__}"
+            )
+        super().__init__(
+            gamma_model.observation_dim,
+            gamma_model.action_dim,
+            in_keys=gamma_model.in_keys,
+            out_keys=gamma_model.out_keys,
+            validate_args=False,
+        )
+        low = torch.as_tensor(low, dtype=torch.get_default_dtype()).reshape(-1)
+        high = torch.as_tensor(high, dtype=torch.get_default_dtype()).reshape(-1)
+        if low.shape != (self.observation_dim,) or high.shape != low.shape:
+            raise ValueError(
+                f"low and high must have shape [{self.observation_dim}], got "
+                f"{list(low.shape)} and {list(high.shape)}"
+            )
+        if not bool((low <= high).all()):
+            raise ValueError(
+                f"need low <= high everywhere, got low={low.tolist()}, high={high.tolist()}"
+            )
+        self.__dict__["inner"] = gamma_model
+        self.register_buffer("low", low)
+        self.register_buffer("high", high)
+
+    def sample(self, observation, action, num_samples=None):
+        x = self.inner.sample(observation, action, num_samples=num_samples)
+        return torch.maximum(torch.minimum(x, self.high.to(x)), self.low.to(x))
