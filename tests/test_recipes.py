@@ -53,9 +53,15 @@ def test_sac_gmve_smoke(tmp_path):
     assert Path(summary["checkpoint"]).is_file() and Path(summary["plot"]).is_file()
     csvs = list(Path(summary["logs"]).rglob("*.csv"))
     names = {f"{p.parent.name}/{p.stem}" for p in csvs}
-    expected = {"sac/loss_qvalue", "sac/alpha", "gamma_model/loss_gamma_model",
-                "gamma_model/log_prob_target_samples", "eval/return", "train/episode_return",
-                "time/fps"}
+    expected = {
+        "sac/loss_qvalue",
+        "sac/alpha",
+        "gamma_model/loss_gamma_model",
+        "gamma_model/log_prob_target_samples",
+        "eval/return",
+        "train/episode_return",
+        "time/fps",
+    }
     assert expected <= names, names
     assert summary["final_eval_return"] is not None
 

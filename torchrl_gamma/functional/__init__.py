@@ -1,5 +1,6 @@
 """Pure tensor math of γ-models: rollout weights, targets, estimators (no modules, no state)."""
 
+from torchrl_gamma.functional.distances import energy_distance, sliced_wasserstein
 from torchrl_gamma.functional.gmve import CONVENTIONS, gamma_mve_value
 from torchrl_gamma.functional.rollout_weights import (
     negative_binomial_pmf,
@@ -14,6 +15,8 @@ from torchrl_gamma.functional.targets import (
 )
 
 __all__ = [
+    "energy_distance",
+    "sliced_wasserstein",
     "CONVENTIONS",
     "gamma_mve_value",
     "bootstrap_weight",
