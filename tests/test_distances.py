@@ -25,12 +25,17 @@ def test_energy_distance_1d_gaussians(mu, s1, s2):
     g = torch.Generator().manual_seed(0)
     x = torch.randn(4000, 1, generator=g, dtype=torch.float64) * s1
     y = torch.randn(4000, 1, generator=g, dtype=torch.float64) * s2 + mu
-    exact = (2 * _abs_gauss_mean(mu, s1**2 + s2**2) - _abs_gauss_mean(0, 2 * s1**2)
-             - _abs_gauss_mean(0, 2 * s2**2))
+    exact = (
+        2 * _abs_gauss_mean(mu, s1**2 + s2**2)
+        - _abs_gauss_mean(0, 2 * s1**2)
+        - _abs_gauss_mean(0, 2 * s2**2)
+    )
     assert float(energy_distance(x, y)) == pytest.approx(exact, abs=0.05)
 
 
-@pytest.mark.parametrize("dim,shift,s1,s2", [(1, 1.0, 1.0, 2.0), (3, 2.0, 1.0, 1.0), (5, 1.0, 0.5, 1.5)])
+@pytest.mark.parametrize(
+    "dim,shift,s1,s2", [(1, 1.0, 1.0, 2.0), (3, 2.0, 1.0, 1.0), (5, 1.0, 0.5, 1.5)]
+)
 def test_sliced_wasserstein_isotropic_gaussians(dim, shift, s1, s2):
     """SW2² = |Δμ|²/D + (σ1 - σ2)² for isotropic Gaussians (each projection is 1-D Gaussian).
 

@@ -2,5 +2,17 @@
 
 from torchrl_gamma.validation.finite_mdp import ExactGammaModel, FiniteMDP
 from torchrl_gamma.validation.linear_gaussian import LinearGaussianSystem
+from torchrl_gamma.validation.monte_carlo import (
+    LinearGaussianEnv,
+    monte_carlo_occupancy,
+    set_state,
+)
 
-__all__ = ["ExactGammaModel", "FiniteMDP", "LinearGaussianSystem"]
+__all__ = [
+    "ExactGammaModel",
+    "FiniteMDP",
+    "LinearGaussianEnv",
+    "LinearGaussianSystem",
+    "monte_carlo_occupancy",
+    "set_state",
+]
