@@ -398,3 +398,23 @@ def test_sample_only_subclass_works_as_module():
 def test_base_without_sampler_raises():
     with pytest.raises(NotImplementedError, match="GammaModelModule must implement _sample"):
         GammaModelModule(3, 2).sample(torch.zeros(3), torch.zeros(2))
+
+
+def test_clamped_gamma_model_projects_samples():
+    from torchrl_gamma import ClampedGammaModel
+
+    inner = small_gan()
+    model = ClampedGammaModel(inner, low=[-1.0, -1.0, -2.0], high=[1.0, 1.0, 2.0],
+                              angle_pairs=[(0, 1)])
+    obs, act = torch.randn(200, 3) * 5, torch.randn(200, 2)
+    x = model.sample(obs, act, num_samples=3)
+    assert x.shape == (3, 200, 3)
+    torch.testing.assert_close(x[..., 0] ** 2 + x[..., 1] ** 2, torch.ones(3, 200))
+    assert x[..., 2].abs().max() <= 2.0
+    assert not model.has_log_prob and list(model.parameters()) == []
+    with pytest.raises(ValueError, match=r"low and high must have shape \[3\]"):
+        ClampedGammaModel(inner, low=[0.0], high=[1.0])
+    with pytest.raises(ValueError, match="need low <= high"):
+        ClampedGammaModel(inner, low=[1.0] * 3, high=[0.0] * 3)
+    with pytest.raises(ValueError, match="angle_pairs entries"):
+        ClampedGammaModel(inner, low=[0.0] * 3, high=[1.0] * 3, angle_pairs=[(0, 5)])

@@ -42,6 +42,7 @@ gmve:
   reward_lr: 1.0e-3
   warmup_updates: 2000    # TD(0) targets until the γ-model has had this many updates
   clamp_to_observation_spec: true  # project γ-model samples into the env's observation box
+                                   # (and (cos, sin) pairs onto the unit circle)
 
 logger:
   backend: wandb          # wandb | csv | tensorboard

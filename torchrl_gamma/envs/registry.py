@@ -32,6 +32,7 @@ class EnvironmentSpec:
     description: str
     shaping: Callable | None = None  # departure-convention reward replacing the env's own
     analytic_reward: Callable[[], AnalyticReward] | None = None
+    angle_pairs: tuple = ()  # (i_cos, i_sin) observation entries encoding an angle
 
     def make_gym(self, **kwargs) -> gym.Env:
         env = gym.make(self.gym_id, **kwargs)
@@ -59,11 +60,13 @@ ENVIRONMENTS: dict[str, EnvironmentSpec] = {
             ACROBOT_ID,
             "continuous-torque Acrobot, 6-D obs, shaped reward -cos θ0 - cos(θ0+θ1), 500 steps",
             analytic_reward=lambda: AnalyticReward(lambda o, a: acrobot_shaped_reward(o)),
+            angle_pairs=((0, 1), (2, 3)),
         ),
         EnvironmentSpec(
             "reacher",
             "Reacher-v5",
             "MuJoCo 2-link arm, 10-D obs; reward paid on the state arrived at: learned reward",
+            angle_pairs=((0, 2), (1, 3)),
         ),
         EnvironmentSpec(
             "halfcheetah",

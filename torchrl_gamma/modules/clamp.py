@@ -1,4 +1,4 @@
-"""`ClampedGammaModel`: keep a γ-model's samples inside the observation space's bounds."""
+"""`ClampedGammaModel`: keep a γ-model's samples inside the observation space (box, angles)."""
 
 from __future__ import annotations
 
@@ -23,6 +23,9 @@ class ClampedGammaModel(GammaModelModule):
         gamma_model: the inner γ-model (not registered as a submodule: its parameters stay
             with whoever trains it).
         low, high: ``[obs_dim]`` bounds.
+        angle_pairs: ``(i_cos, i_sin)`` index pairs of observation entries that encode an
+            angle; each pair is projected onto the unit circle (before clamping), so that
+            e.g. Pendulum's ``[cos θ, sin θ]`` stays a valid angle.
 
     Example:
         >>> from torchrl_gamma import GaussianGammaModel
@@ -32,7 +35,7 @@ class ClampedGammaModel(GammaModelModule):
         True
     """
 
-    def __init__(self, gamma_model: GammaModelModule, low, high) -> None:
+    def __init__(self, gamma_model: GammaModelModule, low, high, angle_pairs=()) -> None:
         if not isinstance(gamma_model, GammaModelModule):
             raise ValueError(
                 f"gamma_model must be a GammaModelModule, got {type(gamma_model).__name__}"
@@ -55,10 +58,23 @@ class ClampedGammaModel(GammaModelModule):
             raise ValueError(
                 f"need low <= high everywhere, got low={low.tolist()}, high={high.tolist()}"
             )
+        pairs = [tuple(int(i) for i in p) for p in angle_pairs]
+        for p in pairs:
+            if len(p) != 2 or not all(0 <= i < self.observation_dim for i in p):
+                raise ValueError(
+                    f"angle_pairs entries must be (i_cos, i_sin) indices below "
+                    f"{self.observation_dim}, got {p}"
+                )
+        self.angle_pairs = pairs
         self.__dict__["inner"] = gamma_model
         self.register_buffer("low", low)
         self.register_buffer("high", high)
 
     def sample(self, observation, action, num_samples=None):
         x = self.inner.sample(observation, action, num_samples=num_samples)
+        if self.angle_pairs:
+            x = x.clone()
+            for i, j in self.angle_pairs:
+                norm = torch.sqrt(x[..., i] ** 2 + x[..., j] ** 2).clamp_min(1e-6)
+                x[..., i], x[..., j] = x[..., i] / norm, x[..., j] / norm
         return torch.maximum(torch.minimum(x, self.high.to(x)), self.low.to(x))
