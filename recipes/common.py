@@ -473,7 +473,6 @@ def train(cfg: DictConfig, *, stop_after_frames: int | None = None) -> dict:
             "run_dir (refusing to overwrite it silently)"
         )
     seed_everything(cfg.seed)
-    torch.set_num_threads(max(1, torch.get_num_threads()))
 
     def make_env_fn():
         return make_env(cfg.env.name, seed=cfg.seed, device="cpu")
@@ -530,8 +529,10 @@ def train(cfg: DictConfig, *, stop_after_frames: int | None = None) -> dict:
                 parts.gamma_loss.gamma_model.fit_normalization(
                     replay_buffer[: len(replay_buffer)]["observation"]
                 )
-                parts.gamma_loss.target_gamma_model_params.update(
-                    parts.gamma_loss.gamma_model_params.data.clone()
+                # the target copy starts from the same normalisation (in place: SoftUpdate
+                # holds these tensors)
+                parts.gamma_loss.target_gamma_model_params.data.update_(
+                    parts.gamma_loss.gamma_model_params.data
                 )
                 normalization_fitted = True
             # one update per frame collected after the random phase (times the UTD ratio)

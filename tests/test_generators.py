@@ -404,8 +404,9 @@ def test_clamped_gamma_model_projects_samples():
     from torchrl_gamma import ClampedGammaModel
 
     inner = small_gan()
-    model = ClampedGammaModel(inner, low=[-1.0, -1.0, -2.0], high=[1.0, 1.0, 2.0],
-                              angle_pairs=[(0, 1)])
+    model = ClampedGammaModel(
+        inner, low=[-1.0, -1.0, -2.0], high=[1.0, 1.0, 2.0], angle_pairs=[(0, 1)]
+    )
     obs, act = torch.randn(200, 3) * 5, torch.randn(200, 2)
     x = model.sample(obs, act, num_samples=3)
     assert x.shape == (3, 200, 3)

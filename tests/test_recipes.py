@@ -64,6 +64,12 @@ def test_sac_gmve_smoke(tmp_path):
     }
     assert expected <= names, names
     assert summary["final_eval_return"] is not None
+    # the γ-model and its target were normalised from the random-phase data, identically
+    gl = torch.load(summary["checkpoint"], weights_only=False)["gamma_loss"]
+    locs = {k: v for k, v in gl.items() if k.endswith("param.obs_loc")}
+    assert len(locs) == 2 and all(v.abs().sum() > 0 for v in locs.values()), locs.keys()
+    a, b = locs.values()
+    assert torch.equal(a, b)
 
 
 def test_sac_baseline_smoke_has_no_gamma_model(tmp_path):
