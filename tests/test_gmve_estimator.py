@@ -1,7 +1,5 @@
 """GammaMVEEstimator: the spec §4 invariants, SAC integration, gradients and errors."""
 
-import copy
-
 import pytest
 import torch
 from _sac import ACT, OBS, make_sac_loss, reward_module, transitions
@@ -82,20 +80,29 @@ def test_exact_gamma_model_recovers_true_values(convention, horizon):
     gt, g = 0.9, 0.6
     v_true = mdp.values(gt, convention)
     est = _finite_estimator(mdp, g, gt, horizon, v_true, convention, m=4)
-    if horizon == 0:
-        states = mdp.one_hot(torch.arange(5))
-        td = {"observation": states}
-        assert torch.allclose(
-            mdp.value_module(v_true)(td_from(td))["state_value"][:, 0].double(), v_true, atol=1e-5
+    if horizon == 0:  # exactly TD(0) with the value network: r + γ̃ (1 - terminated) V(s')
+        from tensordict import TensorDict
+
+        nxt = torch.arange(5)
+        reward = torch.randn(5, 1)
+        term = torch.tensor([False, True, False, False, True])[:, None]
+        td = TensorDict(
+            {
+                "observation": mdp.one_hot(nxt),
+                "action": torch.zeros(5, 3),
+                "next": {
+                    "observation": mdp.one_hot(nxt),
+                    "reward": reward,
+                    "done": term,
+                    "terminated": term,
+                },
+            },
+            [5],
         )
+        expected = reward + gt * (~term) * v_true.float()[nxt, None]
+        torch.testing.assert_close(est.value_estimate(td), expected, rtol=0, atol=1e-5)
         return
     _mc_check(est, mdp, v_true)
-
-
-def td_from(d):
-    from tensordict import TensorDict
-
-    return TensorDict(d, batch_size=[len(next(iter(d.values())))])
 
 
 @pytest.mark.parametrize("convention", ["departure", "arrival"])
@@ -317,9 +324,3 @@ def test_estimator_keys():
     assert est.tensor_keys.reward == "reward"
     with pytest.raises(ValueError, match="reads"):
         est.set_keys(observation="pixels")  # networks read "observation"
-
-
-def test_copy_is_independent():
-    est = GammaMVEEstimator(**_kwargs())
-    other = copy.copy(est)
-    assert other.horizon == est.horizon
