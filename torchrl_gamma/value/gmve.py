@@ -224,9 +224,7 @@ class GammaMVEEstimator(TD0Estimator):
             >>> # loss.make_value_estimator(est)
         """
         if gamma is None:  # the loss's current estimator's discount, else TorchRL's default
-            current = loss.__dict__.get("_value_estimator") or getattr(
-                loss, "_value_estimator", None
-            )
+            current = getattr(loss, "_value_estimator", None)
             gamma = float(current.gamma) if hasattr(current, "gamma") else 0.99
         keys = loss.tensor_keys
         obs_keys = list(loss.actor_network.in_keys)
@@ -287,8 +285,7 @@ class GammaMVEEstimator(TD0Estimator):
         return super().value_estimate(tensordict, next_value=expanded.unsqueeze(-1), **kwargs)
 
     def _entropy_coef(self):
-        coef = self.entropy_coef() if callable(self.entropy_coef) else self.entropy_coef
-        return coef
+        return self.entropy_coef() if callable(self.entropy_coef) else self.entropy_coef
 
     def _bonus(self, td: TensorDictBase, coef) -> torch.Tensor | None:
         if isinstance(coef, float | int) and coef == 0:
