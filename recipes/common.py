@@ -22,7 +22,7 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
-from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
+from torchrl.objectives import SACLoss, ValueEstimators
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
@@ -39,6 +39,7 @@ from torchrl_gamma import (
     RewardModel,
     RewardModelLoss,
 )
+from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
 from torchrl_gamma.envs import ENVIRONMENTS, make_env, reward_module_for
 
 CHECKPOINT_VERSION = 1
@@ -230,7 +231,7 @@ class Parts:
     sac_loss: SACLoss
     actor: ProbabilisticActor
     sac_optimizer: torch.optim.Optimizer
-    sac_target_updater: SoftUpdate
+    sac_target_updater: ForeachSoftUpdate
     gamma_loss: GammaModelLoss | None = None
     gamma_trainer: GammaModelTrainer | None = None
     reward_loss: RewardModelLoss | None = None
@@ -243,8 +244,8 @@ class Parts:
 
 def build_parts(cfg: DictConfig, env, device) -> Parts:
     sac_loss, actor = make_sac(env, cfg, device)
-    optimizer = torch.optim.Adam(sac_loss.parameters(), lr=cfg.optim.lr)
-    parts = Parts(sac_loss, actor, optimizer, SoftUpdate(sac_loss, tau=cfg.optim.tau))
+    optimizer = make_adam(sac_loss.parameters(), lr=cfg.optim.lr)
+    parts = Parts(sac_loss, actor, optimizer, ForeachSoftUpdate(sac_loss, tau=cfg.optim.tau))
     if cfg.value_target == "td0":
         return parts
     obs_dim = env.observation_spec["observation"].shape[-1]
@@ -274,7 +275,7 @@ def build_parts(cfg: DictConfig, env, device) -> Parts:
         reward = RewardModel(obs_dim, act_dim, hidden_sizes=tuple(cfg.network.hidden_sizes))
         reward = reward.to(device)
         parts.reward_loss = RewardModelLoss(reward)
-        parts.reward_optimizer = torch.optim.Adam(
+        parts.reward_optimizer = make_adam(
             parts.reward_loss.parameters(), lr=cfg.gmve.reward_lr
         )
     else:
@@ -294,17 +295,45 @@ def build_parts(cfg: DictConfig, env, device) -> Parts:
     return parts
 
 
+def compile_parts(parts: Parts, backend: str = "inductor") -> None:
+    """``compile=true``: ``torch.compile`` what pays off, in place (see README, Speed).
+
+    * the γ-model's pure-tensor kernels (:meth:`GammaModelModule.compile_kernels`: the flow's
+      coupling stack, the flow-matching field, ...), one graph each, no graph break: they are
+      elementwise-heavy (spline arithmetic), where fusion pays most;
+    * the SAC loss's forward (as TorchRL's recipes compile it). The γ-MVE estimator stays out
+      of that graph (``GammaMVEEstimator.value_estimate`` is ``torch.compiler.disable``-d
+      non-recursively: the graph breaks there once per call, and the γ-model kernels it calls
+      still run compiled), so its TD(0) warm-up and switch-on do not recompile the loss.
+
+    Random draws inside compiled code use the eager generators
+    (``torch._inductor.config.fallback_random``), so a seeded compiled run samples the same
+    numbers as an eager one and its losses agree to float rounding.
+    """
+    import torch._inductor.config as inductor_config
+
+    inductor_config.fallback_random = True
+    if parts.gamma_loss is not None:
+        parts.gamma_loss.gamma_model.compile_kernels(backend=backend)
+    parts.sac_loss.forward = torch.compile(parts.sac_loss.forward, backend=backend)
+
+
 # ------------------------------------------------------------------------ update step
-def update(parts: Parts, replay_buffer: ReplayBuffer, cfg: DictConfig) -> dict[str, float]:
+def update(
+    parts: Parts, replay_buffer: ReplayBuffer, cfg: DictConfig, *, with_metrics: bool = True
+) -> dict[str, float]:
     """One gradient step of Algorithm 3: γ-model (and reward model), then SAC, then targets.
 
-    Returns the detached metrics of this step (losses, α, γ-model diagnostics).
+    Returns the metrics of this step (losses, α, γ-model diagnostics) as floats, or ``{}``
+    with ``with_metrics=False``: reading them costs a host sync per metric, so the train loop
+    asks only for the step it logs (the last of each round), as TorchRL's recipes do.
     """
     metrics: dict[str, float] = {}
     if parts.gamma_trainer is not None:
         batch = replay_buffer.sample(cfg.gamma_model.batch_size)
         out = parts.gamma_trainer.step(batch)  # on-policy: a' from the current actor
-        metrics.update({f"gamma_model/{k}": float(v) for k, v in out.items()})
+        if with_metrics:
+            metrics.update({f"gamma_model/{k}": float(v) for k, v in out.items()})
         parts.counters["gamma_updates"] += 1
     if parts.gamma_trainer is not None:  # γ-MVE targets once the γ-model had its warm-up
         warm = parts.counters["gamma_updates"] > cfg.gmve.warmup_updates
@@ -315,7 +344,8 @@ def update(parts: Parts, replay_buffer: ReplayBuffer, cfg: DictConfig) -> dict[s
         parts.reward_optimizer.zero_grad(set_to_none=True)
         out["loss_reward"].backward()
         parts.reward_optimizer.step()
-        metrics.update({f"reward_model/{k}": float(v) for k, v in out.items()})
+        if with_metrics:
+            metrics.update({f"reward_model/{k}": float(v.detach()) for k, v in out.items()})
         parts.counters["reward_updates"] += 1
     out = parts.sac_loss(batch)
     total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
@@ -324,8 +354,9 @@ def update(parts: Parts, replay_buffer: ReplayBuffer, cfg: DictConfig) -> dict[s
     parts.sac_optimizer.step()
     parts.sac_target_updater.step()
     parts.counters["sac_updates"] += 1
-    for key in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy"):
-        metrics[f"sac/{key}"] = float(out[key].detach())
+    if with_metrics:
+        for key in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy"):
+            metrics[f"sac/{key}"] = float(out[key].detach())
     return metrics
 
 
@@ -520,7 +551,7 @@ def train(cfg: DictConfig, *, stop_after_frames: int | None = None) -> dict:
         restore(parts, replay_buffer, state)
         frames, history = state["frames"], state["history"]
     if cfg.compile:
-        parts.sac_loss.forward = torch.compile(parts.sac_loss.forward)
+        compile_parts(parts, backend=cfg.compile_backend)
     logger = make_logger(cfg, run_dir, state["logger"] if state is not None else None)
     total = cfg.collector.total_frames
     collector = make_collector(
@@ -570,8 +601,10 @@ def train(cfg: DictConfig, *, stop_after_frames: int | None = None) -> dict:
             owed += (frames - max(frames - n, cfg.collector.init_random_frames)) * updates_per_frame
             steps = int(math.floor(owed))
             owed -= steps
-            for _ in range(steps):
-                last_metrics = update(parts, replay_buffer, cfg)
+            for i in range(steps):  # metrics of the last step only: the one logged
+                metrics = update(parts, replay_buffer, cfg, with_metrics=i == steps - 1)
+            if steps:
+                last_metrics = metrics
             collector.update_policy_weights_()
             record.update(last_metrics)
         if frames >= next_eval:

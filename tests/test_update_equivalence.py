@@ -11,7 +11,7 @@ import json
 
 import pytest
 
-from tests._update_fixture import CASES, GOLDEN, recorded_updates
+from _update_fixture import CASES, GOLDEN, recorded_updates
 
 GOLDEN_VALUES = json.loads(GOLDEN.read_text())
 

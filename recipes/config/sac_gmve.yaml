@@ -9,7 +9,8 @@ name: sac_gmve            # run name prefix
 value_target: gmve        # gmve: γ-MVE targets (GammaMVEEstimator); td0: SAC's own TD(0) targets
 seed: 0
 device: auto              # auto (CUDA if present) | cpu | cuda
-compile: false            # torch.compile the SAC loss (TorchRL recipes' compile flag)
+compile: false            # torch.compile the γ-model's kernels and the SAC loss (README: Speed)
+compile_backend: inductor # torch.compile backend (eager: dynamo only, to debug graph breaks)
 resume: false             # continue from ${run_dir}/checkpoints/last.pt
 run_dir: outputs/${name}/${env.name}/seed${seed}
 

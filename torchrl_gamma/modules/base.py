@@ -143,6 +143,38 @@ class GammaModelModule(TensorDictModuleBase):
             or cls.log_prob is not GammaModelModule.log_prob
         )
 
+    # ------------------------------------------------------------- compilation
+    #: Pure-tensor methods that ``compile_kernels`` compiles (subclasses add theirs).
+    compile_methods: tuple[str, ...] = ("_sample", "_log_prob")
+
+    def compile_kernels(self, **compile_kwargs) -> GammaModelModule:
+        """``torch.compile`` this γ-model's pure-tensor kernels, in place; returns ``self``.
+
+        The kernels are the flat methods named in ``compile_methods`` (``_sample``,
+        ``_log_prob`` and, per family, e.g. the flow-matching field): tensors in, tensors out,
+        no TensorDict, so dynamo captures each in one graph, and everything that calls
+        ``sample`` / ``log_prob`` (losses, rollouts, the estimator, wrappers such as
+        :class:`ClampedGammaModel`) runs them compiled. Validation and batch handling stay
+        eager. Parameters are graph inputs: swapping in the target copy's parameters (as
+        :class:`GammaModelLoss` does) reuses the graph of the same shapes and grad mode.
+        Defaults: ``dynamic=False`` (one specialised graph per input shape; a training loop
+        has two or three) and ``fullgraph=True`` for the built-in families.
+
+        Example:
+            >>> from torchrl_gamma import GaussianGammaModel
+            >>> model = GaussianGammaModel(2, 1, hidden_sizes=(8,))
+            >>> model = model.compile_kernels(backend="eager")  # default backend: inductor
+            >>> model.sample(torch.zeros(4, 2), torch.zeros(4, 1)).shape
+            torch.Size([4, 2])
+        """
+        kwargs = {"dynamic": False, "fullgraph": True, **compile_kwargs}
+        for name in self.compile_methods:
+            method = getattr(type(self), name, None)
+            if method is None or method is getattr(GammaModelModule, name, None):
+                continue  # not implemented by this family (e.g. no density)
+            self.__dict__[name] = torch.compile(getattr(self, name), **kwargs)
+        return self
+
     # ----------------------------------------------------------- for subclasses
     def _sample(
         self, observation: torch.Tensor, action: torch.Tensor, num_samples: int

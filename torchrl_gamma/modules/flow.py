@@ -7,7 +7,6 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 from nflows.transforms import CompositeTransform, PiecewiseRationalQuadraticCouplingTransform
-from nflows.transforms.splines import rational_quadratic_spline
 from nflows.transforms.splines.rational_quadratic import (
     DEFAULT_MIN_BIN_HEIGHT,
     DEFAULT_MIN_BIN_WIDTH,
@@ -20,6 +19,7 @@ from torch.nn import functional as F
 from torchrl.modules import MLP
 
 from torchrl_gamma._checks import check_positive_int
+from torchrl_gamma.functional.splines import rational_quadratic_spline
 from torchrl_gamma.modules.parameterization import NormalizedGammaModel
 
 __all__ = ["FlowGammaModel", "MaskFreeRQSplineCoupling"]
@@ -55,9 +55,12 @@ class MaskFreeRQSplineCoupling(PiecewiseRationalQuadraticCouplingTransform):
 
     nflows' ``unconstrained_rational_quadratic_spline`` gathers the inside-interval entries
     with boolean masks (data-dependent shapes and a host sync per layer). This subclass runs
-    nflows' own ``rational_quadratic_spline`` on every entry, clamped into
-    ``[-tail_bound, tail_bound]``, and selects the identity tail with ``torch.where``: the
-    same function (linear tails, boundary derivative 1) in fixed shapes.
+    the rational-quadratic spline on every entry, clamped into ``[-tail_bound, tail_bound]``,
+    and selects the identity tail with ``torch.where``: the same function (linear tails,
+    boundary derivative 1) in fixed shapes. The spline is
+    :func:`torchrl_gamma.functional.splines.rational_quadratic_spline` — nflows' arithmetic
+    without its per-call domain check and assert, which would sync the host and break
+    ``torch.compile`` graphs (the clamp makes the check moot).
     """
 
     def __init__(self, mask, transform_net_create_fn, num_bins: int, tail_bound: float) -> None:

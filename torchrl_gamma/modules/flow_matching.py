@@ -63,6 +63,8 @@ class FlowMatchingGammaModel(NormalizedGammaModel):
 
     NUM_FREQUENCIES = 4
 
+    compile_methods = ("_sample", "flow", "vector_field")
+
     def __init__(
         self,
         observation_dim: int,

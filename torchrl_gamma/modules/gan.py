@@ -47,6 +47,8 @@ class GANGammaModel(NormalizedGammaModel):
         (torch.Size([4, 8, 3]), torch.Size([4, 8]))
     """
 
+    compile_methods = ("_sample", "discriminate")
+
     def __init__(
         self,
         observation_dim: int,

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.objectives import SoftUpdate
 
 from torchrl_gamma.objectives.gamma_loss import GAN_OBJECTIVES, GammaModelLoss
 from torchrl_gamma.objectives.schedule import DiscountSchedule
+from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
 
 __all__ = ["GammaModelTrainer"]
 
@@ -18,8 +18,9 @@ class GammaModelTrainer:
     Each :meth:`step` runs, in this order: the discount schedule (if any) sets γ; the loss is
     evaluated; Adam steps the γ-model (for GAN objectives: the generator on
     ``loss_gamma_model`` and the discriminator on ``loss_discriminator``, each with its own
-    optimiser — the loss keeps their gradients apart); TorchRL's ``SoftUpdate`` moves the
-    target copy by τ. Paper settings (Tables 1–2): lr 1e-4, τ 5e-3.
+    optimiser — the loss keeps their gradients apart); TorchRL's ``SoftUpdate`` (as
+    :class:`~torchrl_gamma.objectives.updates.ForeachSoftUpdate`, one multi-tensor kernel)
+    moves the target copy by τ. Adam is the fused kernel (:func:`make_adam`). Paper settings (Tables 1–2): lr 1e-4, τ 5e-3.
 
     Args:
         loss: the :class:`GammaModelLoss`.
@@ -66,16 +67,16 @@ class GammaModelTrainer:
         model = loss.gamma_model
         if self.gan:
             generator = list(model.generator_parameters())
-            self.optimizer = torch.optim.Adam(generator, lr=lr, betas=betas)
-            self.discriminator_optimizer = torch.optim.Adam(
+            self.optimizer = make_adam(generator, lr=lr, betas=betas)
+            self.discriminator_optimizer = make_adam(
                 model.discriminator.parameters(),
                 lr=lr if discriminator_lr is None else discriminator_lr,
                 betas=betas,
             )
         else:
-            self.optimizer = torch.optim.Adam(loss.parameters(), lr=lr, betas=betas)
+            self.optimizer = make_adam(loss.parameters(), lr=lr, betas=betas)
             self.discriminator_optimizer = None
-        self.target_updater = SoftUpdate(loss, tau=tau)
+        self.target_updater = ForeachSoftUpdate(loss, tau=tau)
         self.schedule = schedule
         self.grad_clip = grad_clip
         self.num_updates = 0

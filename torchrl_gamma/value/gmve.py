@@ -258,6 +258,10 @@ class GammaMVEEstimator(TD0Estimator):
         return est
 
     # ------------------------------------------------------------- estimates
+    # Opaque to an enclosing torch.compile (e.g. a compiled SACLoss.forward): its TensorDict
+    # plumbing would fragment that graph, and its horizon switch (TD(0) warm-up -> γ-MVE)
+    # would recompile it. Not recursive: the γ-model's own compiled kernels still run compiled.
+    @torch.compiler.disable(recursive=False)
     def value_estimate(
         self,
         tensordict: TensorDictBase,

@@ -57,7 +57,9 @@ class SACSoftValue(TensorDictModuleBase):
     Writes ``loss.tensor_keys.value`` (``[*B, 1]``). For v2, an action already in the input
     together with its log-probability (``log_prob_key``, as :class:`SACPolicy` writes them) is
     reused instead of drawing a new one: γ-MVE evaluates V and r_π at the same (s_H, a_H),
-    which saves an actor pass and cancels the entropy term of ``V - r_π`` exactly.
+    which saves an actor pass and cancels the entropy term of ``V - r_π`` exactly. The target
+    critics are evaluated together through the loss's own vmapped critic call (one batched
+    matmul per layer instead of one pass per critic).
     """
 
     def __init__(self, loss, log_prob_key="action_log_prob") -> None:
@@ -85,13 +87,9 @@ class SACSoftValue(TensorDictModuleBase):
             action, log_prob = _sample_with_log_prob(loss, tensordict)
         td = tensordict.select(*loss.qvalue_network.in_keys, strict=False).copy()
         td.set(loss.tensor_keys.action, action)
-        target = loss.target_qvalue_network_params.data
-        values = []
-        for i in range(target.shape[0]):
-            with target[i].to_module(loss.qvalue_network):
-                q = loss.qvalue_network(td.copy()).get(loss.tensor_keys.state_action_value)
-            values.append(q)
-        q_min = torch.stack(values).min(0)[0]
+        # all target critics in one batched call, as SACLoss evaluates them itself
+        q = loss._vmap_qnetworkN0(td, loss.target_qvalue_network_params.data)
+        q_min = q.get(loss.tensor_keys.state_action_value).min(0)[0]
         if log_prob.shape != q_min.shape:
             log_prob = log_prob.unsqueeze(-1)
         tensordict.set(self.out_keys[0], q_min - loss._alpha * log_prob)
