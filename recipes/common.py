@@ -39,8 +39,8 @@ from torchrl_gamma import (
     RewardModel,
     RewardModelLoss,
 )
-from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
 from torchrl_gamma.envs import ENVIRONMENTS, make_env, reward_module_for
+from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
 
 CHECKPOINT_VERSION = 1
 # Config sections whose change makes a checkpoint unusable (network shapes, what is trained).

@@ -44,10 +44,10 @@ COMMON = [
 
 
 def recorded_updates(case: str) -> list[dict[str, float]]:
+    import common
     from hydra import compose, initialize_config_dir
     from torchrl.data import LazyTensorStorage, ReplayBuffer
 
-    import common
     from torchrl_gamma.envs import make_env
 
     name, overrides, steps = CASES[case]

@@ -10,7 +10,6 @@ different random draw or formula moves these losses by 1e-2 or more.
 import json
 
 import pytest
-
 from _update_fixture import CASES, GOLDEN, recorded_updates
 
 GOLDEN_VALUES = json.loads(GOLDEN.read_text())

@@ -7,7 +7,6 @@ built from them follows training without being rebuilt.
 
 from __future__ import annotations
 
-import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, set_composite_lp_aggregate
 from torchrl.envs.utils import ExplorationType, set_exploration_type
