@@ -295,27 +295,32 @@ def build_parts(cfg: DictConfig, env, device) -> Parts:
     return parts
 
 
-def compile_parts(parts: Parts, backend: str = "inductor") -> None:
+def compile_parts(parts: Parts, backend: str = "inductor", sac_loss: bool = False) -> None:
     """``compile=true``: ``torch.compile`` what pays off, in place (see README, Speed).
 
     * the γ-model's pure-tensor kernels (:meth:`GammaModelModule.compile_kernels`: the flow's
       coupling stack, the flow-matching field, ...), one graph each, no graph break: they are
-      elementwise-heavy (spline arithmetic), where fusion pays most;
-    * the SAC loss's forward (as TorchRL's recipes compile it). The γ-MVE estimator stays out
-      of that graph (``GammaMVEEstimator.value_estimate`` is ``torch.compiler.disable``-d
-      non-recursively: the graph breaks there once per call, and the γ-model kernels it calls
-      still run compiled), so its TD(0) warm-up and switch-on do not recompile the loss.
+      elementwise-heavy (spline arithmetic), where fusion pays most — the flow's training step
+      1.8x and its sampling 2.8x faster on a CPU (``benchmarks/recipe_speed.py``);
+    * with ``sac_loss=True`` (``compile_sac_loss=true``) also the SAC loss's forward, as
+      TorchRL's recipes compile it. Off by default: on this project's CPU machine it made the
+      SAC forward *slower* (11.2 against 9.0 ms per frame, measured side by side), and no GPU
+      was available to measure it where TorchRL reports gains. The γ-MVE estimator stays out
+      of that graph (``GammaMVEEstimator.value_estimate`` is ``torch.compiler.disable``-d,
+      non-recursively: the γ-model kernels it calls still run compiled), so the TD(0) warm-up
+      and the switch to γ-MVE targets do not recompile the loss.
 
     Random draws inside compiled code use the eager generators
     (``torch._inductor.config.fallback_random``), so a seeded compiled run samples the same
-    numbers as an eager one and its losses agree to float rounding.
+    numbers as an eager one and its losses agree to float rounding (tested).
     """
     import torch._inductor.config as inductor_config
 
     inductor_config.fallback_random = True
     if parts.gamma_loss is not None:
         parts.gamma_loss.gamma_model.compile_kernels(backend=backend)
-    parts.sac_loss.forward = torch.compile(parts.sac_loss.forward, backend=backend)
+    if sac_loss:
+        parts.sac_loss.forward = torch.compile(parts.sac_loss.forward, backend=backend)
 
 
 # ------------------------------------------------------------------------ update step
@@ -551,7 +556,7 @@ def train(cfg: DictConfig, *, stop_after_frames: int | None = None) -> dict:
         restore(parts, replay_buffer, state)
         frames, history = state["frames"], state["history"]
     if cfg.compile:
-        compile_parts(parts, backend=cfg.compile_backend)
+        compile_parts(parts, backend=cfg.compile_backend, sac_loss=cfg.compile_sac_loss)
     logger = make_logger(cfg, run_dir, state["logger"] if state is not None else None)
     total = cfg.collector.total_frames
     collector = make_collector(

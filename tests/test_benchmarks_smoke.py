@@ -26,6 +26,24 @@ def test_benchmark_smoke(script, expect, capsys, monkeypatch):
     assert expect in out
 
 
+def test_recipe_speed_smoke_writes_every_table(tmp_path, monkeypatch, capsys):
+    """Both recipes' rounds, the phase breakdown, the estimator and flow tables, as CSVs."""
+    argv = ["recipe_speed.py", "--smoke", "--no-compile", "--rounds", "1", "--out", str(tmp_path)]
+    monkeypatch.setattr(sys, "argv", argv)
+    monkeypatch.syspath_prepend(str(BENCH))
+    runpy.run_path(str(BENCH / "recipe_speed.py"), run_name="__main__")
+    assert "Milliseconds per frame by phase" in capsys.readouterr().out
+    tables = {p.stem: p.read_text().splitlines() for p in tmp_path.glob("*.csv")}
+    assert sorted(tables) == ["estimator", "flow_bound", "phases", "recipes"]
+    assert [r.split(",")[:2] for r in tables["recipes"][1:]] == [
+        ["sac", "eager"],
+        ["gmve", "eager"],
+    ]
+    phases = {r.split(",")[2] for r in tables["phases"][1:] if r.startswith("gmve")}
+    assert {"γ-model step", "γ-MVE estimator", "collection", "SAC optimiser"} <= phases
+    assert len(tables["estimator"]) == 1 + 3 and len(tables["flow_bound"]) == 1 + 2
+
+
 def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypatch):
     """Two methods x two seeds on 300 frames, through the recipe; then a rerun skips them."""
     monkeypatch.setattr(sys, "argv", ["control.py", "--smoke", "--out", str(tmp_path)])

@@ -11,6 +11,7 @@ seed: 0
 device: auto              # auto (CUDA if present) | cpu | cuda
 compile: false            # torch.compile the γ-model's kernels and the SAC loss (README: Speed)
 compile_backend: inductor # torch.compile backend (eager: dynamo only, to debug graph breaks)
+compile_sac_loss: false   # with compile: also the SAC loss (slower on CPU, measured; try on GPU)
 resume: false             # continue from ${run_dir}/checkpoints/last.pt
 run_dir: outputs/${name}/${env.name}/seed${seed}
 

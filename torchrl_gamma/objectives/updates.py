@@ -19,9 +19,9 @@ class ForeachSoftUpdate(SoftUpdate):
     bit-identical), but the per-network ``TensorDict.data`` views and per-tensor calls that
     ``SoftUpdate.step`` makes on every update are replaced by one multi-tensor kernel over
     lists gathered from the same TensorDicts. On a CPU this takes a γ-model's target update
-    from ~0.7 ms to ~0.1 ms (``benchmarks/recipe_speed.py``). The lists are rebuilt whenever
-    the loss's parameter tensors are replaced (``loss.to(device)``, ``load_state_dict`` with
-    ``assign=True``).
+    from ~0.7 ms to ~0.15 ms. The tensor lists are gathered afresh on every step, so a
+    ``loss.to(...)`` or ``load_state_dict`` in between is followed. Like ``SoftUpdate``, it
+    averages parameters only (buffers such as a fixed normalisation are not averaged).
 
     Args:
         loss_module: a TorchRL ``LossModule`` with target parameters.
@@ -48,13 +48,14 @@ class ForeachSoftUpdate(SoftUpdate):
             raise ValueError(f"tau must be in (0, 1], got {tau!r}")
         super().__init__(loss_module, tau=tau)
         self.tau = float(tau)
-        self._lists: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None
-        self._ids: list[int] = []
 
     def _leaves(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        # gathered on every step (tens of microseconds): always the loss's current tensors
         sources, targets = [], []
         for key, source in self._sources.items():
             target = self._targets.get(f"target_{key}")
+            if target.requires_grad:
+                raise RuntimeError("the target parameter is part of a graph.")
             if isinstance(source, torch.Tensor):
                 sources.append(source.data)
                 targets.append(target.data)
@@ -71,13 +72,7 @@ class ForeachSoftUpdate(SoftUpdate):
             )
         for name in self._target_names:  # as SoftUpdate: touch the loss's target properties
             getattr(self.loss_module, name)
-        ids = [id(p) for p in self.loss_module.parameters()]
-        if self._lists is None or ids != self._ids:
-            self._lists, self._ids = self._leaves(), ids
-        sources, targets = self._lists
-        for key, target in self._targets.items(True, True):
-            if target.requires_grad:
-                raise RuntimeError(f"the target parameter {key!r} is part of a graph.")
+        sources, targets = self._leaves()
         torch._foreach_lerp_(targets, sources, self.tau)
 
 

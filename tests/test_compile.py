@@ -1,0 +1,83 @@
+"""`compile=true`: γ-model kernels trace whole, the recipe's compiled update does not recompile
+after its warm-up, and a compiled update gives the recorded (eager) losses."""
+
+import json
+
+import pytest
+import torch
+import torch._dynamo
+import torch._dynamo.utils as dynamo_utils
+from _update_fixture import GOLDEN, build, recorded_updates
+
+from torchrl_gamma import (
+    FlowGammaModel,
+    FlowMatchingGammaModel,
+    GANGammaModel,
+    GaussianGammaModel,
+)
+
+FAMILIES = {
+    "flow": lambda: FlowGammaModel(3, 1, num_layers=2, hidden_sizes=(16,)),
+    "gan": lambda: GANGammaModel(3, 1, hidden_sizes=(16,)),
+    "gaussian": lambda: GaussianGammaModel(3, 1, hidden_sizes=(16,)),
+    "flow_matching": lambda: FlowMatchingGammaModel(3, 1, hidden_sizes=(16,), num_steps=3),
+}
+
+
+@pytest.fixture(autouse=True)
+def _fresh_dynamo():
+    torch._dynamo.reset()
+    dynamo_utils.counters.clear()
+    yield
+    torch._dynamo.reset()
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+def test_compiled_kernels_trace_whole_and_match_eager(family):
+    """``fullgraph=True`` (the default) raises on any graph break; the eager backend replays
+    the captured graph with the same kernels, so results are bit-identical."""
+    model = FAMILIES[family]()
+    obs, act = torch.randn(7, 3), torch.randn(7, 1)
+    torch.manual_seed(1)
+    ref = model.sample(obs, act, num_samples=4)
+    ref_lp = model.log_prob(ref, obs, act) if model.has_log_prob else None
+    assert model.compile_kernels(backend="eager") is model
+    torch.manual_seed(1)
+    got = model.sample(obs, act, num_samples=4)
+    assert torch.equal(got, ref)
+    if ref_lp is not None:
+        assert torch.equal(model.log_prob(got, obs, act), ref_lp)
+    assert dynamo_utils.counters["stats"]["unique_graphs"] >= 1
+    assert not dynamo_utils.counters["graph_break"]
+
+
+@pytest.mark.parametrize("sac_loss", [False, True])
+def test_compiled_recipe_update_does_not_recompile_after_warmup(sac_loss):
+    """TD(0) warm-up, the switch to γ-MVE targets, then 30 more updates: no new graph."""
+    import common
+
+    cfg, parts, buffer = build("gmve_flow", ["gmve.warmup_updates=4"])
+    common.compile_parts(parts, backend="eager", sac_loss=sac_loss)
+    for _ in range(10):  # 4 updates on TD(0) targets, then γ-MVE targets
+        common.update(parts, buffer, cfg, with_metrics=False)
+    assert parts.sac_loss.value_estimator.horizon == 1
+    graphs = dynamo_utils.counters["stats"]["unique_graphs"]
+    breaks = dict(dynamo_utils.counters["graph_break"])
+    for _ in range(30):
+        common.update(parts, buffer, cfg, with_metrics=False)
+    assert dynamo_utils.counters["stats"]["unique_graphs"] == graphs
+    assert sum(dynamo_utils.counters["graph_break"].values()) == sum(breaks.values())
+    if sac_loss:  # the break that remains: the estimator kept out of the SAC graph, on purpose
+        assert any("GammaMVEEstimator.value_estimate" in reason for reason in breaks)
+    else:
+        assert not breaks
+
+
+def test_inductor_compiled_update_gives_the_recorded_losses():
+    """Inductor-compiled kernels and SAC loss, eager random draws: the golden losses to float
+    rounding (the cold compilation costs about a minute on 2 CPU cores)."""
+    golden = json.loads(GOLDEN.read_text())["gmve_flow"]
+    got = recorded_updates("gmve_flow", compile_backend="inductor")
+    for step, (g, w) in enumerate(zip(got, golden, strict=True)):
+        for key in w:
+            assert g[key] == pytest.approx(w[key], rel=1e-4, abs=1e-5), (step, key)
