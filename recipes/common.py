@@ -41,13 +41,14 @@ from torchrl_gamma import (
 )
 from torchrl_gamma.envs import ENVIRONMENTS, make_env, reward_module_for
 from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
+from torchrl_gamma.validation import DYNAMICS, SimulatorGammaModel
 
 CHECKPOINT_VERSION = 1
 # Config sections whose change makes a checkpoint unusable (network shapes, what is trained).
 FINGERPRINT_KEYS = ("env", "value_target", "network", "gamma_model", "gmve", "replay_buffer")
 
 
-GAMMA_MODEL_TYPES = ("flow", "gan", "gaussian", "flow_matching")
+GAMMA_MODEL_TYPES = ("flow", "gan", "gaussian", "flow_matching", "simulator")
 
 
 class ConfigError(ValueError):
@@ -113,6 +114,11 @@ def validate_config(cfg: DictConfig) -> None:
             raise ConfigError(
                 f"gamma_model.type must be one of {GAMMA_MODEL_TYPES} (config group "
                 f"gamma_model=...), got {cfg.gamma_model.type!r}"
+            )
+        if cfg.gamma_model.type == "simulator" and cfg.env.name not in DYNAMICS:
+            raise ConfigError(
+                f"gamma_model=simulator needs a batched simulator of the env; env "
+                f"{cfg.env.name!r} has none (available: {sorted(DYNAMICS)})"
             )
 
 
@@ -251,6 +257,10 @@ def build_parts(cfg: DictConfig, env, device) -> Parts:
     obs_dim = env.observation_spec["observation"].shape[-1]
     act_dim = env.action_spec.shape[-1]
     g = cfg.gamma_model
+    if g.type == "simulator":  # the oracle: exact samples under the live actor, no training
+        oracle = SimulatorGammaModel(cfg.env.name, actor, cfg.gmve.model_gamma)
+        _attach_estimator(cfg, parts, oracle, reward_module_for(cfg.env.name))
+        return parts
     model = make_gamma_model(cfg, obs_dim, act_dim).to(device)
     parts.gamma_loss = GammaModelLoss(
         model,
@@ -280,9 +290,14 @@ def build_parts(cfg: DictConfig, env, device) -> Parts:
         )
     else:
         reward = reward_module_for(cfg.env.name)
+    _attach_estimator(cfg, parts, expansion_model(cfg, env, model), reward)
+    return parts
+
+
+def _attach_estimator(cfg: DictConfig, parts: Parts, gamma_model, reward) -> None:
     estimator = GammaMVEEstimator.from_sac_loss(
-        sac_loss,
-        gamma_model=expansion_model(cfg, env, model),
+        parts.sac_loss,
+        gamma_model=gamma_model,
         reward_network=reward,
         model_gamma=cfg.gmve.model_gamma,
         horizon=cfg.gmve.horizon,
@@ -290,9 +305,8 @@ def build_parts(cfg: DictConfig, env, device) -> Parts:
         reward_convention=cfg.gmve.reward_convention,
         gamma=cfg.optim.gamma,
     )
-    sac_loss.make_value_estimator(estimator)
+    parts.sac_loss.make_value_estimator(estimator)
     parts.gmve_horizon = cfg.gmve.horizon
-    return parts
 
 
 def compile_parts(parts: Parts, backend: str = "inductor", sac_loss: bool = False) -> None:
@@ -300,8 +314,10 @@ def compile_parts(parts: Parts, backend: str = "inductor", sac_loss: bool = Fals
 
     * the γ-model's pure-tensor kernels (:meth:`GammaModelModule.compile_kernels`: the flow's
       coupling stack, the flow-matching field, ...), one graph each, no graph break: they are
-      elementwise-heavy (spline arithmetic), where fusion pays most — the flow's training step
-      1.8x and its sampling 2.8x faster on a CPU (``benchmarks/recipe_speed.py``);
+      elementwise-heavy (spline arithmetic), where fusion pays most;
+    * the γ-MVE estimator's ``expanded_value`` (rollout, rewards, bootstrap values, the
+      Theorem 2 combination): dynamo splits it into a few graphs around TensorDict plumbing
+      (it reads γ̃ with ``float()``, a break), all reused from the first γ-MVE update on;
     * with ``sac_loss=True`` (``compile_sac_loss=true``) also the SAC loss's forward, as
       TorchRL's recipes compile it. Off by default: on this project's CPU machine it made the
       SAC forward *slower* (11.2 against 9.0 ms per frame, measured side by side), and no GPU
@@ -319,6 +335,8 @@ def compile_parts(parts: Parts, backend: str = "inductor", sac_loss: bool = Fals
     inductor_config.fallback_random = True
     if parts.gamma_loss is not None:
         parts.gamma_loss.gamma_model.compile_kernels(backend=backend)
+        est = parts.sac_loss.value_estimator
+        est.expanded_value = torch.compile(est.expanded_value, backend=backend)
     if sac_loss:
         parts.sac_loss.forward = torch.compile(parts.sac_loss.forward, backend=backend)
 
@@ -340,8 +358,10 @@ def update(
         if with_metrics:
             metrics.update({f"gamma_model/{k}": float(v) for k, v in out.items()})
         parts.counters["gamma_updates"] += 1
-    if parts.gamma_trainer is not None:  # γ-MVE targets once the γ-model had its warm-up
-        warm = parts.counters["gamma_updates"] > cfg.gmve.warmup_updates
+    if parts.gmve_horizon > 0:  # γ-MVE targets once the γ-model had its warm-up
+        # (counted in γ-model updates, this one included; an oracle counts SAC updates)
+        done = parts.counters["gamma_updates" if parts.gamma_trainer else "sac_updates"]
+        warm = done + (parts.gamma_trainer is None) > cfg.gmve.warmup_updates
         parts.sac_loss.value_estimator.horizon = parts.gmve_horizon if warm else 0
     batch = replay_buffer.sample(cfg.replay_buffer.batch_size)
     if parts.reward_loss is not None:

@@ -67,10 +67,12 @@ def test_compiled_recipe_update_does_not_recompile_after_warmup(sac_loss):
         common.update(parts, buffer, cfg, with_metrics=False)
     assert dynamo_utils.counters["stats"]["unique_graphs"] == graphs
     assert sum(dynamo_utils.counters["graph_break"].values()) == sum(breaks.values())
-    if sac_loss:  # the break that remains: the estimator kept out of the SAC graph, on purpose
+    # the breaks that remain, both known: the estimator reads γ̃ as a Python float (item()),
+    # and, with the SAC loss compiled, the estimator is kept out of the SAC graph on purpose
+    allowed = ["Tensor.item()"] + (["GammaMVEEstimator.value_estimate"] if sac_loss else [])
+    assert breaks and all(any(a in reason for a in allowed) for reason in breaks), breaks
+    if sac_loss:
         assert any("GammaMVEEstimator.value_estimate" in reason for reason in breaks)
-    else:
-        assert not breaks
 
 
 def test_inductor_compiled_update_gives_the_recorded_losses():

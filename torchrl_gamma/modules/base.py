@@ -158,7 +158,9 @@ class GammaModelModule(TensorDictModuleBase):
         eager. Parameters are graph inputs: swapping in the target copy's parameters (as
         :class:`GammaModelLoss` does) reuses the graph of the same shapes and grad mode.
         Defaults: ``dynamic=False`` (one specialised graph per input shape; a training loop
-        has two or three) and ``fullgraph=True`` for the built-in families.
+        has two or three) and ``fullgraph=True`` for the built-in families. Raises dynamo's
+        per-function recompile limit to at least 64 (it is shared by all instances of a class,
+        so several compiled γ-models in one process would otherwise fall back to eager).
 
         Example:
             >>> from torchrl_gamma import GaussianGammaModel
@@ -167,6 +169,11 @@ class GammaModelModule(TensorDictModuleBase):
             >>> model.sample(torch.zeros(4, 2), torch.zeros(4, 1)).shape
             torch.Size([4, 2])
         """
+        # dynamo caches compiled code per code object, with one entry per (instance, shape,
+        # grad mode): with its default limit of 8, a few compiled γ-models in one process
+        # would silently fall back to eager
+        dynamo_config = torch._dynamo.config
+        dynamo_config.recompile_limit = max(dynamo_config.recompile_limit, 64)
         kwargs = {"dynamic": False, "fullgraph": True, **compile_kwargs}
         for name in self.compile_methods:
             method = getattr(type(self), name, None)

@@ -1,0 +1,5 @@
+# Oracle γ-model (issue 13's decisive ablation): exact samples of μ(·|s, a; γ) by simulating the
+# env (Pendulum, MountainCar, continuous Acrobot) under the live actor. Nothing is trained:
+#   python recipes/sac_gmve.py gamma_model=simulator
+type: simulator
+burn_in_gamma: 0.0        # (unused: no training; kept for the config's shared checks)
