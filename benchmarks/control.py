@@ -46,6 +46,14 @@ METHODS = {
     # faster target network for the γ-model: generative TD propagates once per ~1/τ updates
     "gmve_tau0.05": ("sac_gmve", ["gamma_model.tau=0.05"]),
     "gmve_m8": ("sac_gmve", ["gmve.num_samples=8"]),  # 8 γ-model samples per target
+    # the oracle γ-model (exact samples by simulation under the live actor; issue 13)
+    "gmve_oracle": ("sac_gmve", ["gamma_model=simulator"]),
+    "gmve_oracle_m8": ("sac_gmve", ["gamma_model=simulator", "gmve.num_samples=8"]),
+    # ... with γ-MVE targets from the first update (no TD(0) warm-up, no abrupt switch-on)
+    "gmve_oracle_m8_now": (
+        "sac_gmve",
+        ["gamma_model=simulator", "gmve.num_samples=8", "gmve.warmup_updates=0"],
+    ),
 }
 # env -> frames budget, return threshold for "steps to threshold", overrides for all methods.
 # Pendulum runs the recipe's defaults. The 4,000-frame budgets (3,000 updates) shorten the
@@ -53,8 +61,8 @@ METHODS = {
 # TD(0) warm-up 1,000 (recipe defaults: 1,000 / 1,000 / 2,000). The γ-model settings are
 # ignored by SAC.
 SHORT = [
-    "gamma_model.burn_in_steps=500",
-    "gamma_model.ramp_steps=500",
+    "++gamma_model.burn_in_steps=500",  # ++: set, or add to groups without it (simulator)
+    "++gamma_model.ramp_steps=500",
     "gmve.warmup_updates=1000",
 ]
 ENVS = {
@@ -74,11 +82,11 @@ SMOKE = [
     "collector.init_random_frames=100",
     "replay_buffer.batch_size=32",
     "network.hidden_sizes=[32,32]",
-    "gamma_model.hidden_sizes=[16]",
-    "gamma_model.num_layers=2",
-    "gamma_model.batch_size=32",
-    "gamma_model.burn_in_steps=20",
-    "gamma_model.ramp_steps=20",
+    "++gamma_model.hidden_sizes=[16]",
+    "++gamma_model.num_layers=2",
+    "++gamma_model.batch_size=32",
+    "++gamma_model.burn_in_steps=20",
+    "++gamma_model.ramp_steps=20",
     "gmve.warmup_updates=50",
     "logger.eval_every=100",
     "logger.eval_episodes=1",

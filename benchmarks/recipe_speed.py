@@ -236,17 +236,16 @@ def recipe_comparison(data, args, modes) -> tuple[list, list]:
 
 
 def estimator_costs(data, args, modes) -> list[dict]:
-    """SAC update with TD(0) vs γ-MVE (H = 1) targets at M = 1 and M = 8, eager and with the
-    γ-model's kernels compiled, all interleaved."""
+    """SAC update with TD(0) vs γ-MVE (H = 1) targets at M = 1 and M = 8, eager and as
+    ``compile=true`` compiles it, all interleaved."""
     from _timing import interleaved_ms
 
     extra = SMOKE if args.smoke else []
     fns = {}
     for mode in modes:
         for m in (1, 8):
-            r = Recipe(f"M={m}", "sac_gmve", [*extra, f"gmve.num_samples={m}"], data)
-            if mode != "eager":
-                r.parts.gamma_loss.gamma_model.compile_kernels()
+            backend = None if mode == "eager" else "inductor"  # as compile=true
+            r = Recipe(f"M={m}", "sac_gmve", [*extra, f"gmve.num_samples={m}"], data, backend)
             batch, p = r.buffer.sample(), r.parts
             est = p.sac_loss.value_estimator
 

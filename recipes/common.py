@@ -115,6 +115,11 @@ def validate_config(cfg: DictConfig) -> None:
                 f"gamma_model.type must be one of {GAMMA_MODEL_TYPES} (config group "
                 f"gamma_model=...), got {cfg.gamma_model.type!r}"
             )
+        if cfg.gmve.oracle_diagnostic and cfg.env.name not in DYNAMICS:
+            raise ConfigError(
+                f"gmve.oracle_diagnostic needs a batched simulator of the env; env "
+                f"{cfg.env.name!r} has none (available: {sorted(DYNAMICS)})"
+            )
         if cfg.gamma_model.type == "simulator" and cfg.env.name not in DYNAMICS:
             raise ConfigError(
                 f"gamma_model=simulator needs a batched simulator of the env; env "
@@ -243,6 +248,8 @@ class Parts:
     reward_loss: RewardModelLoss | None = None
     reward_optimizer: torch.optim.Optimizer | None = None
     gmve_horizon: int = 0  # the configured H; the estimator runs at H = 0 during warm-up
+    # gmve.oracle_diagnostic: the same estimator on an exact (simulated) γ-model
+    oracle_estimator: GammaMVEEstimator | None = None
     counters: dict = field(
         default_factory=lambda: {"sac_updates": 0, "gamma_updates": 0, "reward_updates": 0}
     )
@@ -291,11 +298,20 @@ def build_parts(cfg: DictConfig, env, device) -> Parts:
     else:
         reward = reward_module_for(cfg.env.name)
     _attach_estimator(cfg, parts, expansion_model(cfg, env, model), reward)
+    if cfg.gmve.oracle_diagnostic:
+        parts.oracle_estimator = _make_estimator(
+            cfg, parts, SimulatorGammaModel(cfg.env.name, actor, cfg.gmve.model_gamma), reward
+        )
     return parts
 
 
 def _attach_estimator(cfg: DictConfig, parts: Parts, gamma_model, reward) -> None:
-    estimator = GammaMVEEstimator.from_sac_loss(
+    parts.sac_loss.make_value_estimator(_make_estimator(cfg, parts, gamma_model, reward))
+    parts.gmve_horizon = cfg.gmve.horizon
+
+
+def _make_estimator(cfg: DictConfig, parts: Parts, gamma_model, reward) -> GammaMVEEstimator:
+    return GammaMVEEstimator.from_sac_loss(
         parts.sac_loss,
         gamma_model=gamma_model,
         reward_network=reward,
@@ -305,8 +321,6 @@ def _attach_estimator(cfg: DictConfig, parts: Parts, gamma_model, reward) -> Non
         reward_convention=cfg.gmve.reward_convention,
         gamma=cfg.optim.gamma,
     )
-    parts.sac_loss.make_value_estimator(estimator)
-    parts.gmve_horizon = cfg.gmve.horizon
 
 
 def compile_parts(parts: Parts, backend: str = "inductor", sac_loss: bool = False) -> None:
@@ -372,6 +386,8 @@ def update(
         if with_metrics:
             metrics.update({f"reward_model/{k}": float(v.detach()) for k, v in out.items()})
         parts.counters["reward_updates"] += 1
+    if with_metrics and parts.oracle_estimator is not None and parts.gmve_horizon > 0:
+        metrics.update(oracle_diagnostic(parts, batch))
     out = parts.sac_loss(batch)
     total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
     parts.sac_optimizer.zero_grad(set_to_none=True)
@@ -383,6 +399,35 @@ def update(
         for key in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy"):
             metrics[f"sac/{key}"] = float(out[key].detach())
     return metrics
+
+
+@torch.no_grad()
+def oracle_diagnostic(parts: Parts, batch) -> dict[str, float]:
+    """The learned γ-MVE target against the oracle's (exact γ-model), on the same batch.
+
+    ``y = r + γ̃ (1 - d) V̂(s')`` from the learned γ-model and from
+    :class:`~torchrl_gamma.validation.SimulatorGammaModel` (same H, M, reward and critics),
+    and the TD(0) target for scale. Runs under a forked RNG: the run's own random stream, and
+    so its training, is the same with the diagnostic on or off.
+    """
+    est, oracle = parts.sac_loss.value_estimator, parts.oracle_estimator
+    oracle.horizon = horizon = est.horizon
+    with torch.random.fork_rng(devices=[]):
+        learned = est.value_estimate(batch.clone(False)).squeeze(-1)
+        exact = oracle.value_estimate(batch.clone(False)).squeeze(-1)
+        est.horizon = 0
+        try:
+            td0 = est.value_estimate(batch.clone(False)).squeeze(-1)
+        finally:
+            est.horizon = horizon
+    err = learned - exact
+    return {
+        "gmve_diag/target_bias": float(err.mean()),
+        "gmve_diag/target_rmse": float(err.pow(2).mean().sqrt()),
+        "gmve_diag/target_std_learned": float(learned.std()),
+        "gmve_diag/target_std_oracle": float(exact.std()),
+        "gmve_diag/td0_bias_vs_oracle": float((td0 - exact).mean()),
+    }
 
 
 # ------------------------------------------------------------------------ checkpoints

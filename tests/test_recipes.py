@@ -17,16 +17,17 @@ import common  # noqa: E402
 
 from torchrl_gamma.envs import make_env  # noqa: E402
 
+# "++": set, or add where a γ-model group lacks the key (gamma_model=simulator trains nothing)
 TINY = [
     "collector.total_frames=300",
     "collector.init_random_frames=100",
     "collector.frames_per_batch=50",
     "replay_buffer.batch_size=32",
     "network.hidden_sizes=[32,32]",
-    "gamma_model.hidden_sizes=[16]",
-    "gamma_model.batch_size=32",
-    "gamma_model.burn_in_steps=20",
-    "gamma_model.ramp_steps=20",
+    "++gamma_model.hidden_sizes=[16]",
+    "++gamma_model.batch_size=32",
+    "++gamma_model.burn_in_steps=20",
+    "++gamma_model.ramp_steps=20",
     "logger.backend=csv",
     "logger.eval_every=150",
     "logger.eval_episodes=1",
@@ -34,7 +35,7 @@ TINY = [
 ]
 
 
-FLOW_TINY = ["gamma_model.num_layers=2", "gmve.warmup_updates=50"]
+FLOW_TINY = ["++gamma_model.num_layers=2", "gmve.warmup_updates=50"]
 
 
 def config(name="sac_gmve", overrides=(), run_dir=None, flow=True):
@@ -72,6 +73,42 @@ def test_sac_gmve_smoke(tmp_path):
     assert len(locs) == 2 and all(v.abs().sum() > 0 for v in locs.values()), locs.keys()
     a, b = locs.values()
     assert torch.equal(a, b)
+
+
+def test_simulator_preset_expands_with_the_oracle_and_trains_no_gamma_model(tmp_path):
+    """gamma_model=simulator: exact samples under the live actor, γ-MVE targets after the
+    warm-up counted in SAC updates, nothing trained but SAC."""
+    from torchrl_gamma.validation import SimulatorGammaModel
+
+    cfg = config(overrides=["gamma_model=simulator"], run_dir=tmp_path)
+    summary = common.train(cfg)
+    assert summary["counters"]["gamma_updates"] == 0
+    assert summary["counters"]["sac_updates"] == 200
+    state = torch.load(summary["checkpoint"], weights_only=False)
+    assert "gamma_loss" not in state
+    env = make_env("pendulum", seed=0)
+    parts = common.build_parts(cfg, env, torch.device("cpu"))
+    est = parts.sac_loss.value_estimator
+    assert isinstance(est.gamma_model, SimulatorGammaModel)
+    assert est.gamma_model.actor is parts.actor and parts.gamma_trainer is None
+    optimised = {id(p) for g in parts.sac_optimizer.param_groups for p in g["params"]}
+    assert optimised == {id(p) for p in parts.sac_loss.parameters()}  # SAC's only
+    buffer = common.ReplayBuffer(storage=common.LazyTensorStorage(500), batch_size=32)
+    buffer.extend(env.rollout(100, break_when_any_done=False).reshape(-1))
+    for n in range(1, 53):  # warm-up 50 SAC updates on TD(0), then γ-MVE targets
+        common.update(parts, buffer, cfg, with_metrics=False)
+        assert est.horizon == (1 if n > 50 else 0), n
+
+
+def test_oracle_diagnostic_is_logged_and_leaves_training_unchanged(tmp_path):
+    runs = {}
+    for flag in ("false", "true"):
+        cfg = config(overrides=[f"gmve.oracle_diagnostic={flag}"], run_dir=tmp_path / flag)
+        runs[flag] = common.train(cfg)
+    logs = {p.stem for p in Path(runs["true"]["logs"]).rglob("*.csv")}
+    assert {"target_bias", "target_rmse", "td0_bias_vs_oracle"} <= logs, logs
+    assert not any(p.stem == "target_bias" for p in Path(runs["false"]["logs"]).rglob("*.csv"))
+    assert runs["true"]["final_eval_return"] == runs["false"]["final_eval_return"]
 
 
 def test_sac_baseline_smoke_has_no_gamma_model(tmp_path):
@@ -181,6 +218,14 @@ def test_resume_without_checkpoint_raises(tmp_path):
         (["gmve.reward_convention=arrival"], r"analytic rewards are departure-convention"),
         (["collector.num_workers=3"], r"must be a multiple of collector.num_workers"),
         (["value_target=mc"], r"value_target must be 'gmve' or 'td0'"),
+        (
+            ["env=reacher", "gmve.reward=learned", "gamma_model=simulator"],
+            r"gamma_model=simulator needs a batched simulator of the env; env 'reacher'",
+        ),
+        (
+            ["env=reacher", "gmve.reward=learned", "gmve.oracle_diagnostic=true"],
+            r"gmve.oracle_diagnostic needs a batched simulator of the env; env 'reacher'",
+        ),
     ],
 )
 def test_config_validation(overrides, match, tmp_path):

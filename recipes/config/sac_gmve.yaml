@@ -45,6 +45,9 @@ gmve:
   warmup_updates: 2000    # TD(0) targets until the γ-model has had this many updates
   clamp_to_observation_spec: true  # project γ-model samples into the env's observation box
                                    # (and (cos, sin) pairs onto the unit circle)
+  oracle_diagnostic: false  # log the learned γ-MVE target's bias / rmse against an exact
+                            # (simulated) γ-model's on the logged steps (pendulum, mountaincar,
+                            # acrobot); does not change training (forked RNG)
 
 logger:
   backend: wandb          # wandb | csv | tensorboard
