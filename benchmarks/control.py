@@ -46,6 +46,8 @@ METHODS = {
     # faster target network for the γ-model: generative TD propagates once per ~1/τ updates
     "gmve_tau0.05": ("sac_gmve", ["gamma_model.tau=0.05"]),
     "gmve_m8": ("sac_gmve", ["gmve.num_samples=8"]),  # 8 γ-model samples per target
+    # gmve, plus the learned-vs-oracle target diagnostic on logged steps (same training)
+    "gmve_diag": ("sac_gmve", ["gmve.oracle_diagnostic=true"]),
     # the oracle γ-model (exact samples by simulation under the live actor; issue 13)
     "gmve_oracle": ("sac_gmve", ["gamma_model=simulator"]),
     "gmve_oracle_m8": ("sac_gmve", ["gamma_model=simulator", "gmve.num_samples=8"]),
