@@ -15,6 +15,20 @@ def _bin_index(bin_locations: torch.Tensor, inputs: torch.Tensor, eps: float = 1
     return torch.sum(inputs[..., None] >= bin_locations, dim=-1) - 1
 
 
+def _knots(unnormalized: torch.Tensor, min_size: float, low: float, high: float):
+    """Bin sizes (softmax, floored at ``min_size``) on ``[low, high]``: knot positions
+    ``[*B, K + 1]`` (ends exact) and sizes ``[*B, K]``, as nflows computes them."""
+    num_bins = unnormalized.shape[-1]
+    sizes = F.softmax(unnormalized, dim=-1)
+    sizes = min_size + (1 - min_size * num_bins) * sizes
+    cum = torch.cumsum(sizes, dim=-1)
+    cum = F.pad(cum, pad=(1, 0), mode="constant", value=0.0)
+    cum = (high - low) * cum + low
+    cum[..., 0] = low
+    cum[..., -1] = high
+    return cum, cum[..., 1:] - cum[..., :-1]
+
+
 def rational_quadratic_spline(
     inputs: torch.Tensor,
     unnormalized_widths: torch.Tensor,
@@ -78,25 +92,9 @@ def rational_quadratic_spline(
             f"min_bin_height * num_bins must be <= 1, got {min_bin_height} * {num_bins}"
         )
 
-    widths = F.softmax(unnormalized_widths, dim=-1)
-    widths = min_bin_width + (1 - min_bin_width * num_bins) * widths
-    cumwidths = torch.cumsum(widths, dim=-1)
-    cumwidths = F.pad(cumwidths, pad=(1, 0), mode="constant", value=0.0)
-    cumwidths = (right - left) * cumwidths + left
-    cumwidths[..., 0] = left
-    cumwidths[..., -1] = right
-    widths = cumwidths[..., 1:] - cumwidths[..., :-1]
-
+    cumwidths, widths = _knots(unnormalized_widths, min_bin_width, left, right)
     derivatives = min_derivative + F.softplus(unnormalized_derivatives)
-
-    heights = F.softmax(unnormalized_heights, dim=-1)
-    heights = min_bin_height + (1 - min_bin_height * num_bins) * heights
-    cumheights = torch.cumsum(heights, dim=-1)
-    cumheights = F.pad(cumheights, pad=(1, 0), mode="constant", value=0.0)
-    cumheights = (top - bottom) * cumheights + bottom
-    cumheights[..., 0] = bottom
-    cumheights[..., -1] = top
-    heights = cumheights[..., 1:] - cumheights[..., :-1]
+    cumheights, heights = _knots(unnormalized_heights, min_bin_height, bottom, top)
 
     bin_idx = _bin_index(cumheights if inverse else cumwidths, inputs)[..., None]
 
