@@ -115,6 +115,11 @@ def validate_config(cfg: DictConfig) -> None:
                 f"gamma_model.type must be one of {GAMMA_MODEL_TYPES} (config group "
                 f"gamma_model=...), got {cfg.gamma_model.type!r}"
             )
+        if not (isinstance(cfg.gmve.switch_on_updates, int) and cfg.gmve.switch_on_updates >= 0):
+            raise ConfigError(
+                f"gmve.switch_on_updates must be an integer >= 0 (0: switch to γ-MVE targets at "
+                f"once), got {cfg.gmve.switch_on_updates!r}"
+            )
         if cfg.gmve.oracle_diagnostic and cfg.env.name not in DYNAMICS:
             raise ConfigError(
                 f"gmve.oracle_diagnostic needs a batched simulator of the env; env "
@@ -375,8 +380,11 @@ def update(
     if parts.gmve_horizon > 0:  # γ-MVE targets once the γ-model had its warm-up
         # (counted in γ-model updates, this one included; an oracle counts SAC updates)
         done = parts.counters["gamma_updates" if parts.gamma_trainer else "sac_updates"]
-        warm = done + (parts.gamma_trainer is None) > cfg.gmve.warmup_updates
-        parts.sac_loss.value_estimator.horizon = parts.gmve_horizon if warm else 0
+        since = done + (parts.gamma_trainer is None) - cfg.gmve.warmup_updates  # 1: first
+        est = parts.sac_loss.value_estimator
+        est.horizon = parts.gmve_horizon if since > 0 else 0
+        if since > 0 and cfg.gmve.switch_on_updates > 0:  # ramp TD(0) out, not a step
+            est.td0_weight = max(0.0, 1.0 - since / cfg.gmve.switch_on_updates)
     batch = replay_buffer.sample(cfg.replay_buffer.batch_size)
     if parts.reward_loss is not None:
         out = parts.reward_loss(batch)

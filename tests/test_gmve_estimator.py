@@ -324,3 +324,51 @@ def test_estimator_keys():
     assert est.tensor_keys.reward == "reward"
     with pytest.raises(ValueError, match="reads"):
         est.set_keys(observation="pixels")  # networks read "observation"
+
+
+# ---------------------------------------------------------- TD(0) / γ-MVE mixture (issue 13)
+def _sac_with_estimator(td0_weight=0.0):
+    loss = make_sac_loss(2)
+    est = GammaMVEEstimator.from_sac_loss(
+        loss, gamma_model=small_flow(), reward_network=reward_module(), model_gamma=0.8, horizon=2
+    )
+    est.td0_weight = td0_weight
+    return loss, est
+
+
+def test_td0_weight_zero_is_the_plain_estimator_bit_for_bit():
+    td = transitions()
+    td["next", "state_value"] = torch.randn(32, 1)
+    plain, mixed = _sac_with_estimator(), _sac_with_estimator(td0_weight=0.0)
+    mixed[1].gamma_model.load_state_dict(plain[1].gamma_model.state_dict())
+    torch.manual_seed(3)
+    a = plain[1].value_estimate(td.clone())
+    torch.manual_seed(3)
+    b = mixed[1].value_estimate(td.clone())
+    assert torch.equal(a, b)
+
+
+def test_td0_weight_mixes_the_two_targets_convexly():
+    td = transitions()
+    td["next", "state_value"] = torch.randn(32, 1)
+    loss, est = _sac_with_estimator()
+    torch.manual_seed(3)
+    gmve = est.value_estimate(td.clone())
+    est.horizon = 0
+    td0 = est.value_estimate(td.clone())
+    est.horizon = 2
+    est.td0_weight = 1.0  # all weight on TD(0): exactly TD(0), no γ-model sample drawn
+    state = torch.get_rng_state()
+    assert torch.equal(est.value_estimate(td.clone()), td0)
+    assert torch.equal(torch.get_rng_state(), state)
+    est.td0_weight = 0.25
+    torch.manual_seed(3)
+    torch.testing.assert_close(est.value_estimate(td.clone()), 0.25 * td0 + 0.75 * gmve)
+    assert not torch.allclose(gmve, td0)  # the test can tell the candidates apart
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.5, "0.5", True, None])
+def test_bad_td0_weight_raises(bad):
+    _, est = _sac_with_estimator()
+    with pytest.raises(ValueError, match=r"td0_weight must be a number in \[0, 1\]"):
+        est.td0_weight = bad

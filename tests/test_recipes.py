@@ -100,6 +100,23 @@ def test_simulator_preset_expands_with_the_oracle_and_trains_no_gamma_model(tmp_
         assert est.horizon == (1 if n > 50 else 0), n
 
 
+def test_switch_on_ramps_the_td0_weight_down_after_the_warmup():
+    from torchrl_gamma.envs import make_env
+
+    cfg = config(
+        overrides=["gamma_model=simulator", "gmve.warmup_updates=3", "gmve.switch_on_updates=4"]
+    )
+    env = make_env("pendulum", seed=0)
+    parts = common.build_parts(cfg, env, torch.device("cpu"))
+    buffer = common.ReplayBuffer(storage=common.LazyTensorStorage(500), batch_size=32)
+    buffer.extend(env.rollout(100, break_when_any_done=False).reshape(-1))
+    est, seen = parts.sac_loss.value_estimator, []
+    for _ in range(9):
+        common.update(parts, buffer, cfg, with_metrics=False)
+        seen.append((est.horizon, est.td0_weight))
+    assert seen == [(0, 0.0)] * 3 + [(1, 0.75), (1, 0.5), (1, 0.25), (1, 0.0), (1, 0.0), (1, 0.0)]
+
+
 def test_oracle_diagnostic_is_logged_and_leaves_training_unchanged(tmp_path):
     runs = {}
     for flag in ("false", "true"):
@@ -218,6 +235,7 @@ def test_resume_without_checkpoint_raises(tmp_path):
         (["gmve.reward_convention=arrival"], r"analytic rewards are departure-convention"),
         (["collector.num_workers=3"], r"must be a multiple of collector.num_workers"),
         (["value_target=mc"], r"value_target must be 'gmve' or 'td0'"),
+        (["gmve.switch_on_updates=-1"], r"gmve.switch_on_updates must be an integer >= 0"),
         (
             ["env=reacher", "gmve.reward=learned", "gamma_model=simulator"],
             r"gamma_model=simulator needs a batched simulator of the env; env 'reacher'",

@@ -43,6 +43,7 @@ gmve:
   reward_convention: departure
   reward_lr: 1.0e-3
   warmup_updates: 2000    # TD(0) targets until the γ-model has had this many updates
+  switch_on_updates: 0    # then mix TD(0) out linearly over this many updates (0: at once)
   clamp_to_observation_spec: true  # project γ-model samples into the env's observation box
                                    # (and (cos, sin) pairs onto the unit circle)
   oracle_diagnostic: false  # log the learned γ-MVE target's bias / rmse against an exact

@@ -73,6 +73,10 @@ class GammaMVEEstimator(TD0Estimator):
         reward_convention: ``"departure"`` (TorchRL/Gymnasium data) or ``"arrival"``.
         entropy_coef: α of the entropy bonus ``-α log π``: a float or a zero-argument callable
             returning the current value (SAC's α changes during training).
+        td0_weight: w ∈ [0, 1], a convex mixture of the two targets,
+            ``y = w y_TD(0) + (1 - w) y_γ-MVE`` (settable at any time: ramp it down for a
+            smooth switch-on, as the recipe's ``gmve.switch_on_updates`` does). ``0`` (the
+            default) computes exactly the γ-MVE target (no TD(0) work), ``1`` exactly TD(0).
         differentiable: keep gradients through the estimate.
 
     Example:
@@ -134,6 +138,7 @@ class GammaMVEEstimator(TD0Estimator):
         num_samples: int = 1,
         reward_convention: str = "departure",
         entropy_coef: float | Callable[[], torch.Tensor] = 0.0,
+        td0_weight: float = 0.0,
         differentiable: bool = False,
         device: torch.device | None = None,
     ) -> None:
@@ -154,11 +159,23 @@ class GammaMVEEstimator(TD0Estimator):
         self.num_samples = check_positive_int(num_samples, "num_samples")
         self.reward_convention = reward_convention
         self.entropy_coef = entropy_coef
+        self.td0_weight = td0_weight
         self.__dict__["gamma_model"] = gamma_model
         self.__dict__["actor_network"] = actor_network
         self.__dict__["reward_network"] = reward_network
         self._value_reads_own_params = False
         self._check_networks()
+
+    @property
+    def td0_weight(self) -> float:
+        """Weight w of the TD(0) target in ``w y_TD(0) + (1 - w) y_γ-MVE`` (see Args)."""
+        return self._td0_weight
+
+    @td0_weight.setter
+    def td0_weight(self, value: float) -> None:
+        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 1:
+            raise ValueError(f"td0_weight must be a number in [0, 1], got {value!r}")
+        self.__dict__["_td0_weight"] = float(value)
 
     @staticmethod
     def _check_gammas(model_gamma, gamma):
@@ -271,13 +288,15 @@ class GammaMVEEstimator(TD0Estimator):
     ) -> torch.Tensor:
         """``r_t + γ̃ (1 - terminated_t) V̂(s_{t+1})``, shape ``[*B, 1]``.
 
-        With ``horizon=0`` this is TorchRL's TD(0) estimate exactly (``next_value``, then
-        ``("next", value)`` in ``tensordict``, then ``value_network``). With ``horizon>0`` the
-        next value is the γ-MVE expansion and ``next_value`` is ignored.
+        With ``horizon=0`` (or ``td0_weight=1``) this is TorchRL's TD(0) estimate exactly
+        (``next_value``, then ``("next", value)`` in ``tensordict``, then ``value_network``).
+        With ``horizon>0`` the next value is the γ-MVE expansion; ``next_value`` enters only
+        the TD(0) part of a ``td0_weight`` mixture.
         """
         if self._value_reads_own_params:
             target_params = None  # e.g. SACSoftValue: it reads the loss's target params itself
-        if self.horizon == 0:
+        w = self.td0_weight
+        if self.horizon == 0 or w == 1:
             if next_value is None:
                 next_value = tensordict.get(("next", self.tensor_keys.value), None)
             return super().value_estimate(
@@ -286,7 +305,15 @@ class GammaMVEEstimator(TD0Estimator):
         next_obs = tensordict.get(("next", self.tensor_keys.observation))
         with torch.set_grad_enabled(self.differentiable):
             expanded = self.expanded_value(next_obs, target_params=target_params)
-        return super().value_estimate(tensordict, next_value=expanded.unsqueeze(-1), **kwargs)
+        target = super().value_estimate(tensordict, next_value=expanded.unsqueeze(-1), **kwargs)
+        if w == 0:
+            return target
+        if next_value is None:
+            next_value = tensordict.get(("next", self.tensor_keys.value), None)
+        td0 = super().value_estimate(
+            tensordict, target_params=target_params, next_value=next_value, **kwargs
+        )
+        return w * td0 + (1 - w) * target
 
     def _entropy_coef(self):
         return self.entropy_coef() if callable(self.entropy_coef) else self.entropy_coef
