@@ -24,6 +24,7 @@ import multiprocessing
 import os
 import sys
 import time
+from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
@@ -237,6 +238,64 @@ def analyse(out: Path, envs, methods, seeds) -> list[dict]:
     return table
 
 
+DIAGNOSTICS = (
+    "target_bias",
+    "target_rmse",
+    "target_noise_rmse",
+    "target_noise_rmse_m",
+    "td0_bias_vs_oracle",
+    "td0_rmse_vs_oracle",
+)
+
+
+def diagnostics(out: Path, envs, seeds, method: str = "gmve_diag") -> list[dict]:
+    """The learned-vs-oracle target diagnostic of ``method``'s runs (``gmve.oracle_diagnostic``,
+    logged by the recipe's CSV logger): ``diagnostic.csv`` and ``diagnostic.png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = []
+    for env in envs:
+        for seed in seeds:
+            logs = out / "runs" / env / method / f"seed{seed}" / "logs"
+            for name in DIAGNOSTICS:
+                for path in logs.rglob(f"gmve_diag/{name}.csv"):
+                    for line in path.read_text().splitlines():
+                        step, value = line.split(",")[:2]
+                        rows.append(
+                            dict(
+                                env=env,
+                                seed=seed,
+                                frames=int(float(step)),
+                                metric=name,
+                                value=float(value),
+                            )
+                        )
+    if not rows:
+        return rows
+    _write_csv(out / "diagnostic.csv", rows)
+    envs_seen = sorted({r["env"] for r in rows})
+    fig, axes = plt.subplots(1, len(envs_seen), figsize=(5 * len(envs_seen), 3.6), squeeze=False)
+    for ax, env in zip(axes[0], envs_seen, strict=True):
+        for name in DIAGNOSTICS:
+            pts = defaultdict(list)
+            for r in rows:
+                if r["env"] == env and r["metric"] == name:
+                    pts[r["frames"]].append(r["value"])
+            frames = sorted(pts)
+            ax.plot(frames, [np.mean(pts[f]) for f in frames], label=name)
+        ax.axhline(0, color="grey", lw=0.8)
+        ax.set_title(f"{env}: learned γ-MVE target − oracle's ({method})")
+        ax.set_xlabel("environment steps")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "diagnostic.png", dpi=110)
+    plt.close(fig)
+    return rows
+
+
 def _write_csv(path: Path, rows: list[dict]) -> None:
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -298,6 +357,8 @@ def main(argv=None):
                     flush=True,
                 )
     analyse(out, envs, [*methods, *[m for m in sweep if args.sweep_env in envs]], seeds)
+    if "gmve_diag" in methods:
+        diagnostics(out, envs, seeds)
     print(f"wrote {out}/curves.png, curves.csv, table.csv, table.md")
 
 

@@ -394,8 +394,9 @@ def update(
         if with_metrics:
             metrics.update({f"reward_model/{k}": float(v.detach()) for k, v in out.items()})
         parts.counters["reward_updates"] += 1
-    if with_metrics and parts.oracle_estimator is not None and parts.gmve_horizon > 0:
-        metrics.update(oracle_diagnostic(parts, batch))
+    est = parts.sac_loss.value_estimator
+    if with_metrics and parts.oracle_estimator is not None and getattr(est, "horizon", 0) > 0:
+        metrics.update(oracle_diagnostic(parts, batch, cfg.gmve.oracle_diagnostic_samples))
     out = parts.sac_loss(batch)
     total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
     parts.sac_optimizer.zero_grad(set_to_none=True)
@@ -410,31 +411,42 @@ def update(
 
 
 @torch.no_grad()
-def oracle_diagnostic(parts: Parts, batch) -> dict[str, float]:
+def oracle_diagnostic(parts: Parts, batch, num_samples: int = 32) -> dict[str, float]:
     """The learned γ-MVE target against the oracle's (exact γ-model), on the same batch.
 
     ``y = r + γ̃ (1 - d) V̂(s')`` from the learned γ-model and from
-    :class:`~torchrl_gamma.validation.SimulatorGammaModel` (same H, M, reward and critics),
-    and the TD(0) target for scale. Runs under a forked RNG: the run's own random stream, and
-    so its training, is the same with the diagnostic on or off.
+    :class:`~torchrl_gamma.validation.SimulatorGammaModel` (same H, reward and critics), both
+    with ``num_samples`` rollouts per target so that their difference is mostly the model's
+    error, not sampling noise; ``target_noise_rmse`` is the rmse between two independent
+    learned estimates (the noise floor of ``target_rmse``), ``target_noise_rmse_m`` the same
+    at the run's own M (the noise SAC's critics actually see). Runs under a forked RNG: the
+    run's own random stream, and so its training, is the same with the diagnostic on or off.
     """
     est, oracle = parts.sac_loss.value_estimator, parts.oracle_estimator
-    oracle.horizon = horizon = est.horizon
+    oracle.horizon, m = est.horizon, est.num_samples
+
+    def target(e, samples):
+        e.num_samples = samples
+        return e.value_estimate(batch.clone(False)).squeeze(-1)
+
     with torch.random.fork_rng(devices=[]):
-        learned = est.value_estimate(batch.clone(False)).squeeze(-1)
-        exact = oracle.value_estimate(batch.clone(False)).squeeze(-1)
-        est.horizon = 0
         try:
-            td0 = est.value_estimate(batch.clone(False)).squeeze(-1)
+            learned, again = target(est, num_samples), target(est, num_samples)
+            exact = target(oracle, num_samples)
+            at_m = target(est, m) - target(est, m)
+            est.horizon, horizon = 0, est.horizon
+            td0 = target(est, m)
         finally:
-            est.horizon = horizon
+            est.num_samples, est.horizon = m, horizon
     err = learned - exact
     return {
         "gmve_diag/target_bias": float(err.mean()),
         "gmve_diag/target_rmse": float(err.pow(2).mean().sqrt()),
-        "gmve_diag/target_std_learned": float(learned.std()),
+        "gmve_diag/target_noise_rmse": float((learned - again).pow(2).mean().sqrt()),
+        "gmve_diag/target_noise_rmse_m": float(at_m.pow(2).mean().sqrt()),
         "gmve_diag/target_std_oracle": float(exact.std()),
         "gmve_diag/td0_bias_vs_oracle": float((td0 - exact).mean()),
+        "gmve_diag/td0_rmse_vs_oracle": float((td0 - exact).pow(2).mean().sqrt()),
     }
 
 

@@ -123,7 +123,7 @@ def test_oracle_diagnostic_is_logged_and_leaves_training_unchanged(tmp_path):
         cfg = config(overrides=[f"gmve.oracle_diagnostic={flag}"], run_dir=tmp_path / flag)
         runs[flag] = common.train(cfg)
     logs = {p.stem for p in Path(runs["true"]["logs"]).rglob("*.csv")}
-    assert {"target_bias", "target_rmse", "td0_bias_vs_oracle"} <= logs, logs
+    assert {"target_bias", "target_rmse", "target_noise_rmse", "td0_bias_vs_oracle"} <= logs, logs
     assert not any(p.stem == "target_bias" for p in Path(runs["false"]["logs"]).rglob("*.csv"))
     assert runs["true"]["final_eval_return"] == runs["false"]["final_eval_return"]
 

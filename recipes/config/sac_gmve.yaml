@@ -49,6 +49,7 @@ gmve:
   oracle_diagnostic: false  # log the learned γ-MVE target's bias / rmse against an exact
                             # (simulated) γ-model's on the logged steps (pendulum, mountaincar,
                             # acrobot); does not change training (forked RNG)
+  oracle_diagnostic_samples: 32  # rollouts per target in that comparison (beats the noise)
 
 logger:
   backend: wandb          # wandb | csv | tensorboard
