@@ -47,6 +47,10 @@ METHODS = {
     # faster target network for the γ-model: generative TD propagates once per ~1/τ updates
     "gmve_tau0.05": ("sac_gmve", ["gamma_model.tau=0.05"]),
     "gmve_m8": ("sac_gmve", ["gmve.num_samples=8"]),  # 8 γ-model samples per target
+    # fix candidates: TD(0) mixed out linearly over 2,000 updates after the warm-up (a ramp,
+    # not a step), alone and with 8 γ-model samples per target
+    "gmve_ramp": ("sac_gmve", ["gmve.switch_on_updates=2000"]),
+    "gmve_m8_ramp": ("sac_gmve", ["gmve.switch_on_updates=2000", "gmve.num_samples=8"]),
     # gmve, plus the learned-vs-oracle target diagnostic on logged steps (same training)
     "gmve_diag": ("sac_gmve", ["gmve.oracle_diagnostic=true"]),
     # the oracle γ-model (exact samples by simulation under the live actor; issue 13)
