@@ -297,9 +297,7 @@ def build_parts(cfg: DictConfig, env, device) -> Parts:
         reward = RewardModel(obs_dim, act_dim, hidden_sizes=tuple(cfg.network.hidden_sizes))
         reward = reward.to(device)
         parts.reward_loss = RewardModelLoss(reward)
-        parts.reward_optimizer = make_adam(
-            parts.reward_loss.parameters(), lr=cfg.gmve.reward_lr
-        )
+        parts.reward_optimizer = make_adam(parts.reward_loss.parameters(), lr=cfg.gmve.reward_lr)
     else:
         reward = reward_module_for(cfg.env.name)
     _attach_estimator(cfg, parts, expansion_model(cfg, env, model), reward)

@@ -84,9 +84,7 @@ def rational_quadratic_spline(
     """
     num_bins = unnormalized_widths.shape[-1]
     if min_bin_width * num_bins > 1.0:
-        raise ValueError(
-            f"min_bin_width * num_bins must be <= 1, got {min_bin_width} * {num_bins}"
-        )
+        raise ValueError(f"min_bin_width * num_bins must be <= 1, got {min_bin_width} * {num_bins}")
     if min_bin_height * num_bins > 1.0:
         raise ValueError(
             f"min_bin_height * num_bins must be <= 1, got {min_bin_height} * {num_bins}"
