@@ -51,6 +51,7 @@ METHODS = {
     # not a step), alone and with 8 γ-model samples per target
     "gmve_ramp": ("sac_gmve", ["gmve.switch_on_updates=2000"]),
     "gmve_m8_ramp": ("sac_gmve", ["gmve.switch_on_updates=2000", "gmve.num_samples=8"]),
+    "gmve_oracle_ramp": ("sac_gmve", ["gamma_model=simulator", "gmve.switch_on_updates=2000"]),
     # gmve, plus the learned-vs-oracle target diagnostic on logged steps (same training)
     "gmve_diag": ("sac_gmve", ["gmve.oracle_diagnostic=true"]),
     # the oracle γ-model (exact samples by simulation under the live actor; issue 13)
