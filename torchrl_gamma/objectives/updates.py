@@ -35,12 +35,14 @@ class ForeachSoftUpdate(SoftUpdate):
         >>> actor = TensorDictModule(torch.nn.Linear(2, 1), ["observation"], ["action"])
         >>> loss = GammaModelLoss(model, actor_network=actor, gamma=0.5)
         >>> updater = ForeachSoftUpdate(loss, tau=0.5)
-        >>> _ = loss.gamma_model_params.data.apply_(lambda p: p.add_(1.0))
-        >>> before = loss.target_gamma_model_params.clone()
-        >>> updater.step()
-        >>> moved = (loss.target_gamma_model_params - before).apply(lambda d: d.abs().max())
-        >>> sorted({round(float(v), 4) for v in moved.values(True, True)})
-        [0.5]
+        >>> with torch.no_grad():
+        ...     for p in loss.parameters():     # the γ-model's parameters move by +1 ...
+        ...         _ = p.add_(1.0)
+        >>> before = [p.clone() for p in loss.target_gamma_model_params.values(True, True)]
+        >>> updater.step()                      # ... and the target copy by τ = 0.5 of that
+        >>> after = loss.target_gamma_model_params.values(True, True)
+        >>> sorted({round(float((a - b).abs().max()), 4) for a, b in zip(after, before)})
+        [0.0, 0.5]
     """
 
     def __init__(self, loss_module, *, tau: float) -> None:
