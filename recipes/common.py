@@ -120,16 +120,16 @@ def validate_config(cfg: DictConfig) -> None:
                 f"gmve.switch_on_updates must be an integer >= 0 (0: switch to γ-MVE targets at "
                 f"once), got {cfg.gmve.switch_on_updates!r}"
             )
-        if cfg.gmve.oracle_diagnostic and cfg.env.name not in DYNAMICS:
-            raise ConfigError(
-                f"gmve.oracle_diagnostic needs a batched simulator of the env; env "
-                f"{cfg.env.name!r} has none (available: {sorted(DYNAMICS)})"
-            )
-        if cfg.gamma_model.type == "simulator" and cfg.env.name not in DYNAMICS:
-            raise ConfigError(
-                f"gamma_model=simulator needs a batched simulator of the env; env "
-                f"{cfg.env.name!r} has none (available: {sorted(DYNAMICS)})"
-            )
+        oracle_users = {
+            "gmve.oracle_diagnostic": cfg.gmve.oracle_diagnostic,
+            "gamma_model=simulator": cfg.gamma_model.type == "simulator",
+        }
+        for setting, used in oracle_users.items():
+            if used and cfg.env.name not in DYNAMICS:
+                raise ConfigError(
+                    f"{setting} needs a batched simulator of the env; env "
+                    f"{cfg.env.name!r} has none (available: {sorted(DYNAMICS)})"
+                )
 
 
 def resolve_device(name: str) -> torch.device:
@@ -337,7 +337,8 @@ def compile_parts(parts: Parts, backend: str = "inductor", sac_loss: bool = Fals
       (it reads γ̃ with ``float()``, a break), all reused from the first γ-MVE update on;
     * with ``sac_loss=True`` (``compile_sac_loss=true``) also the SAC loss's forward, as
       TorchRL's recipes compile it. Off by default: on this project's CPU machine it made the
-      SAC forward *slower* (11.2 against 9.0 ms per frame, measured side by side), and no GPU
+      SAC forward *slower* (per frame, side by side: 11.2 against 9.0 ms in the SAC recipe,
+      11.2 against 10.0 ms in the γ-MVE one; an exploratory run of recipe_speed.py), and no GPU
       was available to measure it where TorchRL reports gains. The γ-MVE estimator stays out
       of that graph (``GammaMVEEstimator.value_estimate`` is ``torch.compiler.disable``-d,
       non-recursively: the γ-model kernels it calls still run compiled), so the TD(0) warm-up
@@ -369,6 +370,7 @@ def update(
     asks only for the step it logs (the last of each round), as TorchRL's recipes do.
     """
     metrics: dict[str, float] = {}
+    est = parts.sac_loss.value_estimator
     if parts.gamma_trainer is not None:
         batch = replay_buffer.sample(cfg.gamma_model.batch_size)
         out = parts.gamma_trainer.step(batch)  # on-policy: a' from the current actor
@@ -379,7 +381,6 @@ def update(
         # (counted in γ-model updates, this one included; an oracle counts SAC updates)
         done = parts.counters["gamma_updates" if parts.gamma_trainer else "sac_updates"]
         since = done + (parts.gamma_trainer is None) - cfg.gmve.warmup_updates  # 1: first
-        est = parts.sac_loss.value_estimator
         est.horizon = parts.gmve_horizon if since > 0 else 0
         if since > 0 and cfg.gmve.switch_on_updates > 0:  # ramp TD(0) out, not a step
             est.td0_weight = max(0.0, 1.0 - since / cfg.gmve.switch_on_updates)
@@ -392,8 +393,7 @@ def update(
         if with_metrics:
             metrics.update({f"reward_model/{k}": float(v.detach()) for k, v in out.items()})
         parts.counters["reward_updates"] += 1
-    est = parts.sac_loss.value_estimator
-    if with_metrics and parts.oracle_estimator is not None and getattr(est, "horizon", 0) > 0:
+    if with_metrics and parts.oracle_estimator is not None and est.horizon > 0:
         metrics.update(oracle_diagnostic(parts, batch, cfg.gmve.oracle_diagnostic_samples))
     out = parts.sac_loss(batch)
     total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
@@ -421,21 +421,22 @@ def oracle_diagnostic(parts: Parts, batch, num_samples: int = 32) -> dict[str, f
     run's own random stream, and so its training, is the same with the diagnostic on or off.
     """
     est, oracle = parts.sac_loss.value_estimator, parts.oracle_estimator
-    oracle.horizon, m = est.horizon, est.num_samples
+    oracle.horizon = horizon = est.horizon
+    m, w = est.num_samples, est.td0_weight
 
-    def target(e, samples):
-        e.num_samples = samples
+    def target(e, samples, h=horizon):
+        e.num_samples, e.horizon = samples, h
         return e.value_estimate(batch.clone(False)).squeeze(-1)
 
     with torch.random.fork_rng(devices=[]):
+        est.td0_weight = 0.0  # the γ-MVE target itself, also during a switch-on ramp
         try:
             learned, again = target(est, num_samples), target(est, num_samples)
             exact = target(oracle, num_samples)
             at_m = target(est, m) - target(est, m)
-            est.horizon, horizon = 0, est.horizon
-            td0 = target(est, m)
+            td0 = target(est, m, h=0)
         finally:
-            est.num_samples, est.horizon = m, horizon
+            est.num_samples, est.horizon, est.td0_weight = m, horizon, w
     err = learned - exact
     return {
         "gmve_diag/target_bias": float(err.mean()),

@@ -20,7 +20,8 @@ class GammaModelTrainer:
     ``loss_gamma_model`` and the discriminator on ``loss_discriminator``, each with its own
     optimiser — the loss keeps their gradients apart); TorchRL's ``SoftUpdate`` (as
     :class:`~torchrl_gamma.objectives.updates.ForeachSoftUpdate`, one multi-tensor kernel)
-    moves the target copy by τ. Adam is the fused kernel (:func:`make_adam`). Paper settings (Tables 1–2): lr 1e-4, τ 5e-3.
+    moves the target copy by τ. Adam is the fused kernel (:func:`make_adam`). Paper settings
+    (Tables 1–2): lr 1e-4, τ 5e-3.
 
     Args:
         loss: the :class:`GammaModelLoss`.

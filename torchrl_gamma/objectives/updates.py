@@ -18,8 +18,8 @@ class ForeachSoftUpdate(SoftUpdate):
     Same targets, same sources, same ``lerp_`` arithmetic as ``SoftUpdate`` (so the result is
     bit-identical), but the per-network ``TensorDict.data`` views and per-tensor calls that
     ``SoftUpdate.step`` makes on every update are replaced by one multi-tensor kernel over
-    lists gathered from the same TensorDicts. On a CPU this takes a γ-model's target update
-    from ~0.7 ms to ~0.15 ms. The tensor lists are gathered afresh on every step, so a
+    lists gathered from the same TensorDicts. On the project's CPU this took the recipe's
+    γ-model target update from ~0.7 ms to ~0.3 ms (a one-off timing). The tensor lists are gathered afresh on every step, so a
     ``loss.to(...)`` or ``load_state_dict`` in between is followed. Like ``SoftUpdate``, it
     averages parameters only (buffers such as a fixed normalisation are not averaged).
 
@@ -81,8 +81,9 @@ class ForeachSoftUpdate(SoftUpdate):
 def make_adam(params: Iterable[torch.Tensor], **kwargs) -> torch.optim.Adam:
     """``torch.optim.Adam`` with the fused kernel (one kernel per step for all parameters).
 
-    Same algorithm and hyper-parameters as the default (for-loop) Adam; on a CPU the fused step
-    is ~5x cheaper for the recipe's networks. Results agree to float rounding.
+    Same algorithm and hyper-parameters as the default (for-loop) Adam, one kernel instead of
+    a loop over parameters (the recipe's SAC step: 1.2 → 0.25 ms in a one-off CPU timing with
+    zero gradients). Results agree to float rounding.
 
     Example:
         >>> opt = make_adam(torch.nn.Linear(3, 1).parameters(), lr=1e-3)

@@ -296,24 +296,22 @@ class GammaMVEEstimator(TD0Estimator):
         if self._value_reads_own_params:
             target_params = None  # e.g. SACSoftValue: it reads the loss's target params itself
         w = self.td0_weight
-        if self.horizon == 0 or w == 1:
-            if next_value is None:
-                next_value = tensordict.get(("next", self.tensor_keys.value), None)
-            return super().value_estimate(
-                tensordict, target_params=target_params, next_value=next_value, **kwargs
+
+        def td0():
+            value = next_value
+            if value is None:
+                value = tensordict.get(("next", self.tensor_keys.value), None)
+            return super(GammaMVEEstimator, self).value_estimate(
+                tensordict, target_params=target_params, next_value=value, **kwargs
             )
+
+        if self.horizon == 0 or w == 1:
+            return td0()
         next_obs = tensordict.get(("next", self.tensor_keys.observation))
         with torch.set_grad_enabled(self.differentiable):
             expanded = self.expanded_value(next_obs, target_params=target_params)
         target = super().value_estimate(tensordict, next_value=expanded.unsqueeze(-1), **kwargs)
-        if w == 0:
-            return target
-        if next_value is None:
-            next_value = tensordict.get(("next", self.tensor_keys.value), None)
-        td0 = super().value_estimate(
-            tensordict, target_params=target_params, next_value=next_value, **kwargs
-        )
-        return w * td0 + (1 - w) * target
+        return target if w == 0 else w * td0() + (1 - w) * target
 
     def _entropy_coef(self):
         return self.entropy_coef() if callable(self.entropy_coef) else self.entropy_coef
