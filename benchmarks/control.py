@@ -52,6 +52,13 @@ METHODS = {
     "gmve_ramp": ("sac_gmve", ["gmve.switch_on_updates=2000"]),
     "gmve_m8_ramp": ("sac_gmve", ["gmve.switch_on_updates=2000", "gmve.num_samples=8"]),
     "gmve_oracle_ramp": ("sac_gmve", ["gamma_model=simulator", "gmve.switch_on_updates=2000"]),
+    # STEVE-style inverse-variance weights over the TD(0) and γ-MVE candidates, per transition
+    # (variances over 4 rollouts × 2 target critics), after the warm-up and from the first update
+    "gmve_steve": ("sac_gmve", ["gmve.horizon_weighting=inverse_variance", "gmve.num_samples=4"]),
+    "gmve_steve_now": (
+        "sac_gmve",
+        ["gmve.horizon_weighting=inverse_variance", "gmve.num_samples=4", "gmve.warmup_updates=0"],
+    ),
     # gmve, plus the learned-vs-oracle target diagnostic on logged steps (same training)
     "gmve_diag": ("sac_gmve", ["gmve.oracle_diagnostic=true"]),
     # the oracle γ-model (exact samples by simulation under the live actor; issue 13)

@@ -40,6 +40,7 @@ from torchrl_gamma import (
     RewardModelLoss,
 )
 from torchrl_gamma.envs import ENVIRONMENTS, make_env, reward_module_for
+from torchrl_gamma.functional.horizon_weights import HORIZON_WEIGHTINGS
 from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
 from torchrl_gamma.validation import DYNAMICS, SimulatorGammaModel
 
@@ -119,6 +120,16 @@ def validate_config(cfg: DictConfig) -> None:
             raise ConfigError(
                 f"gmve.switch_on_updates must be an integer >= 0 (0: switch to γ-MVE targets at "
                 f"once), got {cfg.gmve.switch_on_updates!r}"
+            )
+        weighting = cfg.gmve.horizon_weighting
+        if weighting not in HORIZON_WEIGHTINGS:
+            raise ConfigError(
+                f"gmve.horizon_weighting must be one of {HORIZON_WEIGHTINGS}, got {weighting!r}"
+            )
+        if weighting == "inverse_variance" and cfg.gmve.num_samples < 2:
+            raise ConfigError(
+                "gmve.horizon_weighting=inverse_variance estimates variances from the γ-model's "
+                f"rollouts: set gmve.num_samples >= 2 (got {cfg.gmve.num_samples})"
             )
         oracle_users = {
             "gmve.oracle_diagnostic": cfg.gmve.oracle_diagnostic,
@@ -323,6 +334,7 @@ def _make_estimator(cfg: DictConfig, parts: Parts, gamma_model, reward) -> Gamma
         num_samples=cfg.gmve.num_samples,
         reward_convention=cfg.gmve.reward_convention,
         gamma=cfg.optim.gamma,
+        horizon_weighting=cfg.gmve.horizon_weighting,
     )
 
 
@@ -405,6 +417,9 @@ def update(
     if with_metrics:
         for key in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy"):
             metrics[f"sac/{key}"] = float(out[key].detach())
+        weights = getattr(est, "last_horizon_weights", None)
+        if weights is not None and est.horizon > 0 and est.horizon_weighting != "none":
+            metrics.update({f"gmve/weight_h{h}": float(w) for h, w in enumerate(weights)})
     return metrics
 
 

@@ -117,6 +117,21 @@ def test_switch_on_ramps_the_td0_weight_down_after_the_warmup():
     assert seen == [(0, 0.0)] * 3 + [(1, 0.75), (1, 0.5), (1, 0.25), (1, 0.0), (1, 0.0), (1, 0.0)]
 
 
+def test_inverse_variance_weighting_trains_and_logs_its_weights(tmp_path):
+    """gmve.horizon_weighting=inverse_variance: STEVE weights over horizons 0..H, logged."""
+    cfg = config(
+        overrides=["gmve.horizon_weighting=inverse_variance", "gmve.num_samples=2"],
+        run_dir=tmp_path,
+    )
+    summary = common.train(cfg)
+    assert summary["counters"]["sac_updates"] == 200
+    logs = Path(summary["logs"])
+    w0 = [float(line.split(",")[1]) for line in next(logs.rglob("gmve/weight_h0.csv")).open()]
+    w1 = [float(line.split(",")[1]) for line in next(logs.rglob("gmve/weight_h1.csv")).open()]
+    assert w0 and len(w0) == len(w1)  # logged after the 50-update warm-up only
+    assert all(0 <= a <= 1 and abs(a + b - 1) < 1e-5 for a, b in zip(w0, w1, strict=True))
+
+
 def test_oracle_diagnostic_is_logged_and_leaves_training_unchanged(tmp_path):
     runs = {}
     for flag in ("false", "true"):
@@ -236,6 +251,11 @@ def test_resume_without_checkpoint_raises(tmp_path):
         (["collector.num_workers=3"], r"must be a multiple of collector.num_workers"),
         (["value_target=mc"], r"value_target must be 'gmve' or 'td0'"),
         (["gmve.switch_on_updates=-1"], r"gmve.switch_on_updates must be an integer >= 0"),
+        (["gmve.horizon_weighting=steve"], r"gmve.horizon_weighting must be one of"),
+        (
+            ["gmve.horizon_weighting=inverse_variance"],
+            r"set gmve.num_samples >= 2 \(got 1\)",
+        ),
         (
             ["env=reacher", "gmve.reward=learned", "gamma_model=simulator"],
             r"gamma_model=simulator needs a batched simulator of the env; env 'reacher'",

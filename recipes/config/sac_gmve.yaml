@@ -44,6 +44,9 @@ gmve:
   reward_lr: 1.0e-3
   warmup_updates: 2000    # TD(0) targets until the γ-model has had this many updates
   switch_on_updates: 0    # then mix TD(0) out linearly over this many updates (0: at once)
+  horizon_weighting: none # none: the H-step γ-MVE value | mean: mean of horizons 0..H (MVE) |
+                          # inverse_variance: STEVE's per-transition 1/variance weights over
+                          # horizons 0..H (needs num_samples >= 2; logs gmve/weight_h<h>)
   clamp_to_observation_spec: true  # project γ-model samples into the env's observation box
                                    # (and (cos, sin) pairs onto the unit circle)
   oracle_diagnostic: false  # log the learned γ-MVE target's bias / rmse against an exact

@@ -12,6 +12,11 @@ from torchrl_gamma.functional.flow_matching import (
     linear_path,
 )
 from torchrl_gamma.functional.gmve import CONVENTIONS, gamma_mve_value
+from torchrl_gamma.functional.horizon_weights import (
+    HORIZON_WEIGHTINGS,
+    combine_horizons,
+    inverse_variance_weights,
+)
 from torchrl_gamma.functional.rollout_weights import (
     negative_binomial_pmf,
     rollout_weights,
@@ -34,6 +39,9 @@ __all__ = [
     "integrate",
     "linear_path",
     "gamma_mve_value",
+    "HORIZON_WEIGHTINGS",
+    "combine_horizons",
+    "inverse_variance_weights",
     "bootstrap_weight",
     "bootstrapped_log_prob",
     "gaussian_log_prob",

@@ -15,6 +15,11 @@ from torchrl.objectives.value import TD0Estimator
 
 from torchrl_gamma._checks import check_discounts, check_nonneg_int, check_positive_int
 from torchrl_gamma.functional.gmve import CONVENTIONS, gamma_mve_value
+from torchrl_gamma.functional.horizon_weights import (
+    HORIZON_WEIGHTINGS,
+    combine_horizons,
+    inverse_variance_weights,
+)
 from torchrl_gamma.modules.base import GammaModelModule
 from torchrl_gamma.modules.rollout import gamma_rollout
 from torchrl_gamma.value.sac import SACPolicy, SACSoftValue
@@ -77,6 +82,23 @@ class GammaMVEEstimator(TD0Estimator):
             ``y = w y_TD(0) + (1 - w) y_γ-MVE`` (settable at any time: ramp it down for a
             smooth switch-on, as the recipe's ``gmve.switch_on_updates`` does). ``0`` (the
             default) computes exactly the γ-MVE target (no TD(0) work), ``1`` exactly TD(0).
+        horizon_weighting: how the next value is formed from the rollout:
+
+            * ``"none"`` (default): the H-step γ-MVE value :math:`\hat V_H` above (today's
+              estimator, computed exactly as before);
+            * ``"mean"``: the mean of the candidates :math:`\hat V_0, …, \hat V_H`, where
+              :math:`\hat V_h` stops the expansion after h steps (:math:`\hat V_0 = V(s')`,
+              the TD(0) candidate) — MVE's average over horizons (Feinberg et al. 2018);
+            * ``"inverse_variance"``: :math:`\sum_h w_h \hat V_h`, per transition, with
+              :math:`w_h \propto 1/\sigma_h^2` (STEVE, Buckman et al. 2018) and
+              :math:`\sigma_h^2` the variance of :math:`\hat V_h` over the M rollouts and,
+              when the value network writes ``value_ensemble`` ``[*B, K]`` (SAC's target
+              critics through :meth:`from_sac_loss`), the K ensemble members. A candidate of
+              zero variance takes all the weight. Needs ``num_samples >= 2``.
+
+            In both, each candidate's value is the mean over the M rollouts of the value
+            network's own output (SAC: the min over critics); the mean weights of the last
+            call are in :attr:`last_horizon_weights`.
         differentiable: keep gradients through the estimate.
 
     Example:
@@ -107,6 +129,9 @@ class GammaMVEEstimator(TD0Estimator):
         Attributes:
             observation: state the γ-model, actor and value read. Defaults to ``"observation"``.
             action: action the actor writes. Defaults to ``"action"``.
+            value_ensemble: optional ``[*B, K]`` per-member values the value network may
+                write; read by ``horizon_weighting="inverse_variance"`` only. Defaults to
+                ``"state_value_ensemble"``.
         """
 
         # TorchRL's set_keys looks names up in this class's own __dict__, so the inherited
@@ -121,6 +146,7 @@ class GammaMVEEstimator(TD0Estimator):
         sample_log_prob: NestedKey | None = None
         observation: NestedKey = "observation"
         action: NestedKey = "action"
+        value_ensemble: NestedKey = "state_value_ensemble"
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -139,6 +165,7 @@ class GammaMVEEstimator(TD0Estimator):
         reward_convention: str = "departure",
         entropy_coef: float | Callable[[], torch.Tensor] = 0.0,
         td0_weight: float = 0.0,
+        horizon_weighting: str = "none",
         differentiable: bool = False,
         device: torch.device | None = None,
     ) -> None:
@@ -160,6 +187,13 @@ class GammaMVEEstimator(TD0Estimator):
         self.reward_convention = reward_convention
         self.entropy_coef = entropy_coef
         self.td0_weight = td0_weight
+        if horizon_weighting not in HORIZON_WEIGHTINGS:
+            raise ValueError(
+                f"horizon_weighting must be one of {HORIZON_WEIGHTINGS}, got {horizon_weighting!r}"
+            )
+        self.horizon_weighting = horizon_weighting
+        self._check_samples_for_weighting()
+        self.last_horizon_weights: torch.Tensor | None = None
         self.__dict__["gamma_model"] = gamma_model
         self.__dict__["actor_network"] = actor_network
         self.__dict__["reward_network"] = reward_network
@@ -176,6 +210,13 @@ class GammaMVEEstimator(TD0Estimator):
         if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 1:
             raise ValueError(f"td0_weight must be a number in [0, 1], got {value!r}")
         self.__dict__["_td0_weight"] = float(value)
+
+    def _check_samples_for_weighting(self) -> None:
+        if self.horizon_weighting == "inverse_variance" and self.num_samples < 2:
+            raise ValueError(
+                f"horizon_weighting='inverse_variance' estimates each horizon's variance from "
+                f"the M rollouts, so it needs num_samples >= 2, got {self.num_samples}"
+            )
 
     @staticmethod
     def _check_gammas(model_gamma, gamma):
@@ -225,6 +266,7 @@ class GammaMVEEstimator(TD0Estimator):
         num_samples: int = 1,
         reward_convention: str = "departure",
         gamma: float | None = None,
+        horizon_weighting: str = "none",
     ) -> GammaMVEEstimator:
         """Build the estimator from a TorchRL ``SACLoss`` (version 1 or 2).
 
@@ -261,6 +303,7 @@ class GammaMVEEstimator(TD0Estimator):
             num_samples=num_samples,
             reward_convention=reward_convention,
             entropy_coef=lambda: loss._alpha,
+            horizon_weighting=horizon_weighting,
         )
         est._value_reads_own_params = True
         est.set_keys(
@@ -333,6 +376,42 @@ class GammaMVEEstimator(TD0Estimator):
         value = out.get(net.out_keys[0])
         return value.squeeze(-1) if value.shape[-1:] == (1,) and value.ndim > td.ndim else value
 
+    def _sample_rollout(self, observation: torch.Tensor):
+        """M rollouts of H steps from ``observation [*B, D]``: the start td ``[M, *B]`` (a' ~ π)
+        and the rollout ``[M, *B, H]`` (under RANDOM exploration, as every call here)."""
+        keys = self.tensor_keys
+        start = observation.expand(self.num_samples, *observation.shape)  # one a' per rollout
+        td0 = self.actor_network(TensorDict({keys.observation: start}, batch_size=start.shape[:-1]))
+        rollout = gamma_rollout(
+            self.gamma_model,
+            self.actor_network,
+            start,
+            td0.get(keys.action),
+            self.horizon,
+            num_samples=1,
+            observation_key=keys.observation,
+            action_key=keys.action,
+            exploration_type=None,
+        )[0]  # [M, *B, H]
+        return td0, rollout
+
+    def _values(self, td: TensorDictBase, target_params, ensemble: bool = False):
+        """The value network on ``td``: ``[*T]``, and with ``ensemble`` its members
+        ``[K, *T]`` (``None`` when it writes no ``value_ensemble``)."""
+        with (
+            target_params.to_module(self.value_network, preserve_module_state=False)
+            if target_params is not None
+            else nullcontext()
+        ):
+            out = self.value_network(td)
+        value = out.get(self.value_network.out_keys[0])
+        if value.shape[-1:] == (1,) and value.ndim > td.ndim:
+            value = value.squeeze(-1)
+        if not ensemble:
+            return value
+        members = out.get(self.tensor_keys.value_ensemble, None)
+        return value, None if members is None else members.movedim(-1, 0)
+
     def expanded_value(
         self, observation: torch.Tensor, target_params: TensorDictBase | None = None
     ) -> torch.Tensor:
@@ -340,34 +419,16 @@ class GammaMVEEstimator(TD0Estimator):
 
         ``target_params``, if given, are loaded into ``value_network`` for the bootstrap V.
         """
-        keys = self.tensor_keys
+        if self.horizon_weighting != "none":
+            return self.horizon_candidates(observation, target_params)[2]
         batch = observation.shape[:-1]
         m = self.num_samples
-        start = observation.expand(m, *observation.shape)  # one a' per rollout
         coef = self._entropy_coef()
         with set_exploration_type(ExplorationType.RANDOM):
-            td0 = self.actor_network(
-                TensorDict({keys.observation: start}, batch_size=start.shape[:-1])
-            )
-            rollout = gamma_rollout(
-                self.gamma_model,
-                self.actor_network,
-                start,
-                td0.get(keys.action),
-                self.horizon,
-                num_samples=1,
-                observation_key=keys.observation,
-                action_key=keys.action,
-                exploration_type=None,
-            )[0]  # [M, *B, H]
+            td0, rollout = self._sample_rollout(observation)
             rewards = self._call(self.reward_network, rollout.copy())  # [M, *B, H]
             last = rollout[..., -1].copy()  # s_H with a_H: a value module may reuse the action
-            with (
-                target_params.to_module(self.value_network, preserve_module_state=False)
-                if target_params is not None
-                else nullcontext()
-            ):
-                v_last = self._call(self.value_network, last)  # [M, *B]
+            v_last = self._values(last, target_params)  # [M, *B]
             first_reward = None
             if self.reward_convention == "departure":
                 first_reward = self._call(self.reward_network, td0.copy()).mean(0)
@@ -386,3 +447,71 @@ class GammaMVEEstimator(TD0Estimator):
             step_bonus=bonus,
             first_bonus=first_bonus,
         )
+
+    def horizon_candidates(
+        self, observation: torch.Tensor, target_params: TensorDictBase | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        r"""The candidates :math:`\hat V_0, …, \hat V_H` of ``observation [*B, D]``, their
+        variances and their combination by ``horizon_weighting``.
+
+        :math:`\hat V_h` is the γ-MVE value of the first h rollout steps with the bootstrap
+        :math:`V(s_h)` (:math:`\hat V_0 = V(s', a')`), averaged over the M rollouts; its
+        variance is taken over the M rollouts × K value-ensemble members (K = 1 without
+        ``value_ensemble``), unbiased, as STEVE does.
+
+        Returns:
+            ``(candidates [H + 1, *B], variances [H + 1, *B], combined [*B])``; with
+            ``horizon_weighting="none"`` the combination is :math:`\hat V_H`.
+        """
+        self._check_samples_for_weighting()
+        batch = observation.shape[:-1]
+        m, horizon = self.num_samples, self.horizon
+        coef = self._entropy_coef()
+        with set_exploration_type(ExplorationType.RANDOM):
+            td0, rollout = self._sample_rollout(observation)
+            rewards = self._call(self.reward_network, rollout.copy())  # [M, *B, H]
+            # V at s' (with a') and at every rollout step s_n (with a_n): [M, *B, H + 1]
+            steps = torch.cat([td0.unsqueeze(-1), rollout.select(*td0.keys(True, True))], -1)
+            value, members = self._values(steps.copy(), target_params, ensemble=True)
+            first_reward = None
+            if self.reward_convention == "departure":
+                first_reward = self._call(self.reward_network, td0.copy())  # [M, *B]
+        bonus = self._bonus(rollout, coef)
+        first_bonus = self._bonus(td0, coef)
+        if bonus is not None:
+            bonus = bonus.reshape(rewards.shape)
+            first_bonus = first_bonus.reshape(m, *batch)
+        # row 0: the value network's own value; rows 1..K: its ensemble members
+        values = value.unsqueeze(0) if members is None else torch.cat([value[None], members])
+        k = values.shape[0]
+        cands = []
+        for h in range(horizon + 1):
+            cands.append(
+                gamma_mve_value(
+                    rewards[..., :h].expand(k, *rewards.shape[:-1], h),
+                    values[..., h],
+                    model_gamma=self.model_gamma,
+                    value_gamma=float(self.gamma),
+                    convention=self.reward_convention,
+                    first_reward=first_reward,
+                    step_bonus=None if bonus is None else bonus[..., :h],
+                    first_bonus=first_bonus,
+                )
+            )  # [K', M, *B]
+        per_sample = torch.stack(cands)  # [H + 1, K', M, *B]
+        candidates = per_sample[:, 0].mean(1)
+        spread = per_sample[:, 0] if members is None else per_sample[:, 1:].flatten(1, 2)
+        variances = spread.var(1) if spread.shape[1] > 1 else torch.zeros_like(candidates)
+        if self.horizon_weighting == "none":
+            combined = candidates[-1]
+            weights = torch.zeros(horizon + 1, dtype=candidates.dtype, device=candidates.device)
+            weights[-1] = 1
+        else:
+            combined = combine_horizons(candidates, self.horizon_weighting, variances)
+            weights = (
+                inverse_variance_weights(variances, 0).flatten(1).mean(1)
+                if self.horizon_weighting == "inverse_variance"
+                else torch.full((horizon + 1,), 1 / (horizon + 1), dtype=candidates.dtype)
+            )
+        self.last_horizon_weights = weights.detach()
+        return candidates, variances, combined

@@ -53,7 +53,9 @@ class SACSoftValue(TensorDictModuleBase):
       ``a ~ π(s)``, with the target critics — the quantity SACLoss itself bootstraps on.
     * version 1: the target value network :math:`\bar V(s)`.
 
-    Writes ``loss.tensor_keys.value`` (``[*B, 1]``). For v2, an action already in the input
+    Writes ``loss.tensor_keys.value`` (``[*B, 1]``) and, for v2, the per-critic values
+    :math:`\bar Q_j(s, a) - \alpha \log\pi(a|s)` under ``ensemble_key`` (``[*B, K]``, for
+    :class:`~torchrl_gamma.value.GammaMVEEstimator`'s inverse-variance weighting). For v2, an action already in the input
     together with its log-probability (``log_prob_key``, as :class:`SACPolicy` writes them) is
     reused instead of drawing a new one: γ-MVE evaluates V and r_π at the same (s_H, a_H),
     which saves an actor pass and cancels the entropy term of ``V - r_π`` exactly. The target
@@ -61,10 +63,13 @@ class SACSoftValue(TensorDictModuleBase):
     matmul per layer instead of one pass per critic).
     """
 
-    def __init__(self, loss, log_prob_key="action_log_prob") -> None:
+    def __init__(
+        self, loss, log_prob_key="action_log_prob", ensemble_key="state_value_ensemble"
+    ) -> None:
         super().__init__()
         self.__dict__["loss"] = loss
         self.log_prob_key = log_prob_key
+        self.ensemble_key = ensemble_key
         self.version = loss._version
         if self.version == 1:
             self.in_keys = list(loss.value_network.in_keys)
@@ -88,8 +93,11 @@ class SACSoftValue(TensorDictModuleBase):
         td.set(loss.tensor_keys.action, action)
         # all target critics in one batched call, as SACLoss evaluates them itself
         q = loss._vmap_qnetworkN0(td, loss.target_qvalue_network_params.data)
-        q_min = q.get(loss.tensor_keys.state_action_value).min(0)[0]
+        q = q.get(loss.tensor_keys.state_action_value)  # [K, *B, 1]
+        q_min = q.min(0)[0]
         if log_prob.shape != q_min.shape:
             log_prob = log_prob.unsqueeze(-1)
-        tensordict.set(self.out_keys[0], q_min - loss._alpha * log_prob)
+        bonus = loss._alpha * log_prob
+        tensordict.set(self.out_keys[0], q_min - bonus)
+        tensordict.set(self.ensemble_key, q.squeeze(-1).movedim(0, -1) - bonus)
         return tensordict

@@ -1,0 +1,189 @@
+"""Horizon weighting of γ-MVE targets (issue 13): MVE's mean and STEVE's inverse variance."""
+
+import pytest
+import torch
+from _sac import ACT, OBS, make_sac_loss, reward_module, transitions
+from tensordict.nn import TensorDictModule
+
+from torchrl_gamma import FlowGammaModel, GammaMVEEstimator
+from torchrl_gamma.functional.horizon_weights import combine_horizons, inverse_variance_weights
+from torchrl_gamma.validation import FiniteMDP
+
+torch.set_num_threads(1)
+
+
+def small_flow(seed=0):
+    torch.manual_seed(seed)
+    return FlowGammaModel(OBS, ACT, num_layers=2, num_bins=4, hidden_sizes=(16,))
+
+
+# ---------------------------------------------------------------- functional
+def test_inverse_variance_weights_formula():
+    var = torch.tensor([[1.0, 4.0], [2.0, 4.0], [4.0, 2.0]])
+    w = inverse_variance_weights(var, dim=0)
+    inv = 1 / var
+    torch.testing.assert_close(w, inv / inv.sum(0), rtol=0, atol=0)
+    torch.testing.assert_close(w.sum(0), torch.ones(2))
+
+
+def test_zero_variance_takes_all_the_weight_exactly():
+    var = torch.tensor([[0.0, 0.0, 1e-30], [5.0, 0.0, 1.0], [1e-12, 3.0, 2.0]])
+    w = inverse_variance_weights(var, dim=0)
+    expected = torch.tensor([[1.0, 0.5, 1.0], [0.0, 0.5, 0.0], [0.0, 0.0, 0.0]])
+    expected[1:, 2] = (1 / var[1:, 2]) / (1 / var[:, 2]).sum()  # tiny, not zero: the formula
+    expected[0, 2] = 1 - expected[1:, 2].sum()
+    torch.testing.assert_close(w, expected, rtol=1e-6, atol=0)
+    assert torch.equal(w[:, :2], expected[:, :2])  # exact zeros share the weight exactly
+
+
+@pytest.mark.parametrize("bad", [torch.tensor([-1.0, 1.0]), torch.tensor([float("nan"), 1.0])])
+def test_bad_variances_raise(bad):
+    with pytest.raises(ValueError, match="finite and non-negative"):
+        inverse_variance_weights(bad)
+
+
+def test_combine_horizons_errors():
+    v = torch.zeros(2, 3)
+    with pytest.raises(ValueError, match="inverse_variance needs variances"):
+        combine_horizons(v, "inverse_variance")
+    with pytest.raises(ValueError, match="weighting must be 'mean' or 'inverse_variance'"):
+        combine_horizons(v, "steve")
+
+
+# ----------------------------------------------------------------- estimator
+def _sac_estimator(weighting, horizon=2, m=4, model=None):
+    loss = make_sac_loss(2)
+    est = GammaMVEEstimator.from_sac_loss(
+        loss,
+        gamma_model=model if model is not None else small_flow(),
+        reward_network=reward_module(),
+        model_gamma=0.8,
+        horizon=horizon,
+        num_samples=m,
+        horizon_weighting=weighting,
+    )
+    return loss, est
+
+
+@pytest.mark.parametrize("horizon", [1, 3])
+def test_last_candidate_is_todays_gamma_mve_value(horizon):
+    """Same random draws: V̂_H of the candidates is the plain estimator's V̂ (float rounding:
+    the mean over rollouts is taken after, not before, the linear γ-MVE formula)."""
+    obs = transitions()["next", "observation"]
+    _, plain = _sac_estimator("none", horizon)
+    _, combined = _sac_estimator("mean", horizon)
+    torch.manual_seed(5)
+    expected = plain.expanded_value(obs)
+    torch.manual_seed(5)
+    cands, var, mean = combined.horizon_candidates(obs)
+    assert cands.shape == var.shape == (horizon + 1, 32)
+    torch.testing.assert_close(cands[-1], expected, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(mean, cands.mean(0))
+    assert (var > 0).all()  # M = 4 rollouts × 2 critics spread
+    # the candidates differ: the test can tell a wrong horizon from the right one
+    assert (cands[0] - cands[-1]).abs().mean() > 1e-2
+    torch.testing.assert_close(
+        combined.last_horizon_weights, torch.full((horizon + 1,), 1 / (horizon + 1))
+    )
+
+
+def test_sac_value_ensemble_brackets_the_min():
+    """SACSoftValue writes each target critic's soft value; the value it returns is their min."""
+    loss, est = _sac_estimator("inverse_variance")
+    td = transitions()[:8].select("observation")
+    out = est.value_network(est.actor_network(td))
+    members = out["state_value_ensemble"]
+    assert members.shape == (8, 2)
+    torch.testing.assert_close(out["state_value"], members.min(-1, keepdim=True)[0], rtol=0, atol=0)
+    assert (members[:, 0] != members[:, 1]).all()  # two different critics
+
+
+def _deterministic_estimator(weighting, m=4, horizon=1, value_noise=0.0):
+    """Deterministic actor and value (K = 1), a random γ-model: V̂_0 has zero variance
+    (unless ``value_noise`` makes the value itself random)."""
+
+    def value(o):
+        v = o.sum(-1, keepdim=True)
+        return v + value_noise * torch.randn_like(v) if value_noise else v
+
+    return GammaMVEEstimator(
+        gamma_model=small_flow(),
+        actor_network=TensorDictModule(
+            lambda o: torch.tanh(o[..., :ACT]), ["observation"], ["action"]
+        ),
+        value_network=TensorDictModule(value, ["observation"], ["state_value"]),
+        reward_network=reward_module(),
+        gamma=0.99,
+        model_gamma=0.8,
+        horizon=horizon,
+        num_samples=m,
+        horizon_weighting=weighting,
+    )
+
+
+def test_zero_variance_candidate_gets_all_the_weight():
+    est = _deterministic_estimator("inverse_variance", horizon=2)
+    obs = transitions()["next", "observation"]
+    cands, var, combined = est.horizon_candidates(obs)
+    assert torch.equal(var[0], torch.zeros(32))  # the same a' = π(s') in every rollout
+    assert (var[1:] > 0).all()
+    assert torch.equal(combined, cands[0])
+    assert torch.equal(est.last_horizon_weights, torch.tensor([1.0, 0.0, 0.0]))
+    # value_estimate uses it: y = r + γ̃ V(s', π(s'))
+    td = transitions()
+    y = est.value_estimate(td)
+    v0 = td["next", "observation"].sum(-1, keepdim=True)
+    torch.testing.assert_close(y, td["next", "reward"] + 0.99 * v0, rtol=0, atol=1e-5)
+
+
+def test_inverse_variance_weights_follow_the_candidates_variances():
+    est = _deterministic_estimator("inverse_variance", horizon=1, value_noise=1.0)
+    obs = transitions()["next", "observation"]
+    torch.manual_seed(0)
+    cands, var, combined = est.horizon_candidates(obs)
+    assert (var > 0).all()
+    w = (1 / var) / (1 / var).sum(0)
+    torch.testing.assert_close(combined, (w * cands).sum(0))
+
+
+def test_exact_gamma_model_candidates_are_all_unbiased():
+    """With exact γ-model samples and the true value, every candidate's mean is V(s)."""
+    torch.manual_seed(0)
+    mdp = FiniteMDP.random(5, 3, seed=3)
+    gt, g = 0.9, 0.6
+    v_true = mdp.values(gt, "departure")
+    est = GammaMVEEstimator(
+        gamma_model=mdp.gamma_model(g),
+        actor_network=mdp.actor(),
+        value_network=mdp.value_module(v_true),
+        reward_network=mdp.reward_module("departure"),
+        gamma=gt,
+        model_gamma=g,
+        horizon=3,
+        num_samples=4,
+        horizon_weighting="mean",
+    )
+    rows = 400
+    states = torch.arange(5).repeat_interleave(rows)
+    cands = est.horizon_candidates(mdp.one_hot(states))[0].double().reshape(4, 5, rows)
+    mean, sem = cands.mean(-1), cands.std(-1) / rows**0.5
+    # 5 standard errors + float32 slack: a false failure has probability < 1e-6 per entry
+    assert ((mean - v_true).abs() <= 5 * sem + 1e-4).all(), (mean, v_true)
+
+
+def test_sac_loss_trains_on_combined_targets():
+    loss, est = _sac_estimator("inverse_variance", horizon=1)
+    loss.make_value_estimator(est)
+    out = loss(transitions())
+    out["loss_qvalue"].backward()
+    assert all(p.grad is not None for p in loss.qvalue_network_params.values(True, True))
+    assert all(p.grad is None for p in loss.target_qvalue_network_params.values(True, True))
+    w = est.last_horizon_weights
+    assert w.shape == (2,) and torch.isclose(w.sum(), torch.tensor(1.0))
+
+
+def test_inverse_variance_needs_two_samples():
+    with pytest.raises(ValueError, match="needs num_samples >= 2, got 1"):
+        _sac_estimator("inverse_variance", m=1)
+    with pytest.raises(ValueError, match="horizon_weighting must be one of"):
+        _sac_estimator("steve")

@@ -1,0 +1,80 @@
+"""Combining value targets of several horizons: uniform (MVE) and inverse-variance (STEVE)."""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["HORIZON_WEIGHTINGS", "combine_horizons", "inverse_variance_weights"]
+
+HORIZON_WEIGHTINGS = ("none", "mean", "inverse_variance")
+
+
+def inverse_variance_weights(variances: torch.Tensor, dim: int = 0) -> torch.Tensor:
+    r"""Normalised inverse-variance weights along ``dim`` (Buckman et al. 2018, STEVE).
+
+    .. math:: w_h = \frac{\sigma_h^{-2}}{\sum_j \sigma_j^{-2}}
+
+    Candidates with zero variance share all the weight equally (the limit of the formula), so
+    an exact candidate is returned exactly, never through a ``1/ε`` approximation.
+
+    Args:
+        variances: ``[..., K, ...]`` non-negative variances of K candidates along ``dim``.
+        dim: the candidates' dimension.
+
+    Returns:
+        Weights of the same shape, non-negative, summing to 1 along ``dim``.
+
+    Example:
+        >>> inverse_variance_weights(torch.tensor([1.0, 3.0]))
+        tensor([0.7500, 0.2500])
+        >>> inverse_variance_weights(torch.tensor([0.0, 3.0]))
+        tensor([1., 0.])
+    """
+    if (variances < 0).any() or not torch.isfinite(variances).all():
+        raise ValueError("variances must be finite and non-negative")
+    exact = variances == 0
+    inv = 1.0 / variances.masked_fill(exact, 1.0)
+    weights = inv / inv.sum(dim, keepdim=True)
+    any_exact = exact.any(dim, keepdim=True)
+    exact_w = exact.to(variances.dtype) / exact.sum(dim, keepdim=True).clamp_min(1)
+    return torch.where(any_exact, exact_w, weights)
+
+
+def combine_horizons(
+    candidates: torch.Tensor, weighting: str, variances: torch.Tensor | None = None
+) -> torch.Tensor:
+    r"""One value from the candidate values :math:`\hat V_0, …, \hat V_H` (``dim 0``).
+
+    * ``"mean"``: :math:`\frac{1}{H+1}\sum_h \hat V_h` (MVE's average over horizons,
+      Feinberg et al. 2018);
+    * ``"inverse_variance"``: :math:`\sum_h w_h \hat V_h` with
+      :func:`inverse_variance_weights` of ``variances`` (STEVE, Buckman et al. 2018).
+
+    Args:
+        candidates: ``[H + 1, *B]`` candidate values.
+        weighting: ``"mean"`` or ``"inverse_variance"``.
+        variances: ``[H + 1, *B]``, needed by ``"inverse_variance"``.
+
+    Returns:
+        ``[*B]`` the combined value.
+
+    Example:
+        >>> v = torch.tensor([[1.0], [3.0]])
+        >>> combine_horizons(v, "mean")
+        tensor([2.])
+        >>> combine_horizons(v, "inverse_variance", torch.tensor([[1.0], [3.0]]))
+        tensor([1.5000])
+    """
+    if weighting == "mean":
+        return candidates.mean(0)
+    if weighting == "inverse_variance":
+        if variances is None or variances.shape != candidates.shape:
+            raise ValueError(
+                f"inverse_variance needs variances of the candidates' shape "
+                f"{tuple(candidates.shape)}, got "
+                f"{None if variances is None else tuple(variances.shape)}"
+            )
+        return (inverse_variance_weights(variances, 0) * candidates).sum(0)
+    raise ValueError(
+        f"weighting must be 'mean' or 'inverse_variance' to combine horizons, got {weighting!r}"
+    )
