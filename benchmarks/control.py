@@ -3,12 +3,14 @@
 Every run is the recipe itself (``recipes/common.train``) with the method's overrides, so the
 methods differ only in their value targets. Runs go to ``<out>/runs/<env>/<method>/seed<k>``;
 a finished run (``summary.json``) is skipped and an interrupted one resumes from its checkpoint,
-so the script can be killed and started again. Runs execute in parallel processes (one torch
-thread each).
+so the script can be killed and started again. Runs execute as Ray tasks (``_runner.py``: one
+CPU and one torch thread each) on a local Ray instance of ``--workers`` CPUs, or on a cluster
+with ``--address`` (README: Running on a cluster); each holds its run directory's lock.
 
     python benchmarks/control.py                      # the README's run (see its budget)
     python benchmarks/control.py --envs pendulum --methods sac,gmve --seeds 0,1,2 --workers 2
     python benchmarks/control.py --smoke              # tiny (CI): CSV, table and PNG
+    python benchmarks/control.py --address auto --seeds 0,1,2,3,4   # on a running Ray cluster
 
 Outputs in ``<out>``: ``curves.csv`` (every evaluation of every seed), ``table.csv`` / ``table.md``
 (final return, area under the curve, steps to the env's threshold, 95 % bootstrap intervals
@@ -20,12 +22,10 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import multiprocessing
 import os
 import sys
 import time
 from collections import defaultdict
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +33,7 @@ import numpy as np
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
 sys.path.insert(0, str(BENCH))
+from _runner import add_runner_arguments, run_tasks  # noqa: E402
 from _stats import area_under_curve, bootstrap_ci, steps_to_threshold  # noqa: E402
 
 # method -> (recipe config, overrides)
@@ -124,7 +125,9 @@ def run_overrides(env: str, method: str, seed: int, frames: int, run_dir: Path, 
 
 
 def run_one(env: str, method: str, seed: int, frames: int, run_dir: str, smoke: bool) -> dict:
-    """One recipe run in this (worker) process; writes curve.csv and summary.json."""
+    """One recipe run (a Ray task): holds the run directory's lock while it trains — resuming
+    from its checkpoint if an earlier attempt left one — and writes curve.csv and summary.json.
+    """
     os.environ["TQDM_DISABLE"] = "1"
     import torch
     from hydra import compose, initialize_config_dir
@@ -132,22 +135,30 @@ def run_one(env: str, method: str, seed: int, frames: int, run_dir: str, smoke: 
     torch.set_num_threads(1)
     sys.path.insert(0, str(ROOT / "recipes"))
     import common
+    from run_lock import RunDirLock
 
     run_dir = Path(run_dir)
-    name, overrides = run_overrides(env, method, seed, frames, run_dir, smoke)
-    with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
-        cfg = compose(name, overrides=overrides)
-    summary = common.train(cfg)
-    history = torch.load(summary["checkpoint"], weights_only=False)["history"]
-    with open(run_dir / "curve.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["frames", "eval_return"])
-        for h in history:
-            if "eval/return" in h:
-                w.writerow([h["frames"], h["eval/return"]])
-    summary.update(env=env, method=method, seed=seed, overrides=overrides)
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+    with RunDirLock(run_dir):  # taken before the resume check: no other writer from here on
+        name, overrides = run_overrides(env, method, seed, frames, run_dir, smoke)
+        with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
+            cfg = compose(name, overrides=overrides)
+        summary = common.train(cfg, lock=False)
+        history = torch.load(summary["checkpoint"], weights_only=False)["history"]
+        with open(run_dir / "curve.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["frames", "eval_return"])
+            for h in history:
+                if "eval/return" in h:
+                    w.writerow([h["frames"], h["eval/return"]])
+        summary.update(env=env, method=method, seed=seed, overrides=overrides)
+        _write_atomic(run_dir / "summary.json", json.dumps(summary, indent=1))
     return summary
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def read_curve(run_dir: Path):
@@ -325,14 +336,17 @@ def main(argv=None):
     )
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--frames", type=int, default=None, help="override every env's budget")
-    parser.add_argument("--workers", type=int, default=2)
+    add_runner_arguments(parser)
     parser.add_argument("--out", default=str(ROOT / "results" / "control"))
     parser.add_argument("--analyse-only", action="store_true")
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)
-    if args.smoke:
-        args.envs, args.methods, args.sweep, args.seeds = "pendulum", "sac,gmve", "", "0,1"
-        args.frames, args.workers = args.frames or 300, 1
+    if args.smoke:  # tiny defaults; flags given explicitly are kept
+        smoke = dict(envs="pendulum", methods="sac,gmve", sweep="", seeds="0,1")
+        for key, value in smoke.items():
+            if getattr(args, key) == parser.get_default(key):
+                setattr(args, key, value)
+        args.frames = args.frames or 300
     envs, methods = args.envs.split(","), args.methods.split(",")
     sweep = [m for m in args.sweep.split(",") if m]
     seeds = [int(s) for s in args.seeds.split(",")]
@@ -356,18 +370,16 @@ def main(argv=None):
             jobs.append((env, method, seed, frames, str(run_dir), args.smoke))
     start = time.perf_counter()
     if jobs and not args.analyse_only:
-        print(f"{len(jobs)} runs to do, {args.workers} worker(s)")
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(args.workers, mp_context=ctx) as pool:
-            futures = {pool.submit(run_one, *job): job for job in jobs}
-            for fut in as_completed(futures):
-                s = fut.result()
-                print(
-                    f"[{time.perf_counter() - start:6.0f} s] {s['env']:12s} {s['method']:10s} "
-                    f"seed {s['seed']}: final {s['final_eval_return']:.1f} "
-                    f"({s['wall_time_s']:.0f} s)",
-                    flush=True,
-                )
+        where = args.address or f"a local Ray instance of {args.workers} CPU(s)"
+        print(f"{len(jobs)} runs to do, on {where}", flush=True)
+        for _, s in run_tasks(run_one, jobs, workers=args.workers, address=args.address):
+            resumed = f", resumed at {s['resumed_from_frames']}" if s["resumed_from_frames"] else ""
+            print(
+                f"[{time.perf_counter() - start:6.0f} s] {s['env']:12s} {s['method']:10s} "
+                f"seed {s['seed']}: final {s['final_eval_return']:.1f} "
+                f"({s['wall_time_s']:.0f} s{resumed})",
+                flush=True,
+            )
     analyse(out, envs, [*methods, *[m for m in sweep if args.sweep_env in envs]], seeds)
     if "gmve_diag" in methods:
         diagnostics(out, envs, seeds)

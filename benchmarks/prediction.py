@@ -37,6 +37,7 @@ error. Measured on Pendulum at γ = 0.9 and 1,500 updates: τ = 0.005 gave EMD 1
     python benchmarks/prediction.py                  # Pendulum + Acrobot, 4 γ, 3 models
     python benchmarks/prediction.py --envs pendulum --gammas 0.99 --models flow_mle --steps 8000
     python benchmarks/prediction.py --smoke          # tiny (CI)
+    python benchmarks/prediction.py --address auto   # the cells as Ray tasks on a cluster
     python benchmarks/prediction.py --models "" --merge a/metrics.csv --merge b/metrics.csv --out c
 """
 
@@ -45,12 +46,10 @@ from __future__ import annotations
 import argparse
 import csv
 import hashlib
-import multiprocessing
 import os
 import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,6 +62,8 @@ from torchrl.envs import ExplorationType, set_exploration_type  # noqa: E402
 
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
+sys.path.insert(0, str(BENCH))
+from _runner import add_runner_arguments, run_tasks  # noqa: E402
 
 from torchrl_gamma import (  # noqa: E402
     DiscountSchedule,
@@ -626,7 +627,7 @@ def main(argv=None):
         "models join the summary and metric plots (checked: same Monte-Carlo values per start); "
         "with --models '' the runs are only merged",
     )
-    parser.add_argument("--workers", type=int, default=2)
+    add_runner_arguments(parser)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)
@@ -635,7 +636,7 @@ def main(argv=None):
         if args.models == parser.get_default("models"):
             args.models = "flow_mle,gan"
         args.steps, args.starts, args.samples, args.policy_frames = 10, 2, 32, 300
-        args.grid, args.map_samples, args.map_rollouts, args.workers = 3, 8, 2, 1
+        args.grid, args.map_samples, args.map_rollouts = 3, 8, 2
         args.policy_dir = str(Path(args.out) / "policies" / "{env}")  # never the real cache
         args.cache = str(Path(args.out) / "ground_truth")
     envs = args.envs.split(",")
@@ -654,14 +655,12 @@ def main(argv=None):
     jobs = [(env, gamma) for env in envs for gamma in args.gamma_list] if models else []
     for env in dict.fromkeys(env for env, _ in jobs):  # each policy once, before the workers
         load_policy(env, policy_dir(args, env), args.policy_frames, args.smoke)
-    cells = {}
-    if args.workers > 1:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(args.workers, mp_context=ctx) as pool:
-            futs = {job: pool.submit(run_cell, *job, models, args, loaded) for job in jobs}
-            cells = {job: f.result() for job, f in futs.items()}
-    else:
-        cells = {job: run_cell(*job, models, args, loaded) for job in jobs}
+    # one (env, γ) cell per Ray task (its models share the ground truth and the value map);
+    # the cells come back through Ray, the caches they write go to --cache
+    tasks = [(*job, models, args, loaded) for job in jobs]
+    done = run_tasks(run_cell, tasks, workers=args.workers, address=args.address)
+    cells = {task[:2]: cell for task, cell in done}
+    cells = {job: cells[job] for job in jobs}  # the plots' order, not the finishing order
     rows = [r for c in cells.values() for r in c["rows"]]
     here = list(models)  # the models with samples (plots of samples show these)
     for path in args.merge:

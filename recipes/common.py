@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
+from ray_runtime import import_ray, ray_init_kwargs  # recipes/: on sys.path with common
+from run_lock import RunDirLock
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -39,7 +41,7 @@ from torchrl_gamma import (
     RewardModel,
     RewardModelLoss,
 )
-from torchrl_gamma.envs import ENVIRONMENTS, make_env, reward_module_for
+from torchrl_gamma.envs import ENVIRONMENTS, WorkerEnv, make_env, reward_module_for
 from torchrl_gamma.functional.horizon_weights import HORIZON_WEIGHTINGS
 from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
 from torchrl_gamma.validation import DYNAMICS, SimulatorGammaModel
@@ -81,6 +83,8 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if c.frames_per_batch < 1 or c.num_workers < 1:
         raise ConfigError("collector.frames_per_batch and collector.num_workers must be >= 1")
+    if c.backend not in ("local", "ray"):
+        raise ConfigError(f"collector.backend must be 'local' or 'ray', got {c.backend!r}")
     if c.frames_per_batch % c.num_workers:
         raise ConfigError(
             f"collector.frames_per_batch ({c.frames_per_batch}) must be a multiple of "
@@ -545,14 +549,33 @@ def restore(parts: Parts, replay_buffer, state: dict) -> None:
 
 # --------------------------------------------------------------------------- helpers
 def make_collector(cfg, make_env_fn, actor, total_frames, init_random_frames, device):
+    c = cfg.collector
     kwargs = dict(
-        frames_per_batch=cfg.collector.frames_per_batch,
+        frames_per_batch=c.frames_per_batch,
         total_frames=total_frames,
         init_random_frames=init_random_frames,
         device=device,
     )
-    if cfg.collector.num_workers > 1:
-        return MultiSyncCollector([make_env_fn] * cfg.collector.num_workers, actor, **kwargs)
+    workers = [WorkerEnv(cfg.env.name, cfg.seed, i) for i in range(c.num_workers)]
+    if c.backend == "ray":
+        import_ray()
+        from torchrl.collectors.distributed import RayCollector
+
+        # frames_per_batch is split evenly over the remote collectors; the policy's weights
+        # reach them through update_policy_weights_() (train() calls it after every round)
+        collector = RayCollector(
+            workers,
+            actor,
+            sync=True,
+            collector_kwargs={"auto_register_policy_transforms": True},
+            remote_configs={"num_cpus": 1, "memory": None},
+            ray_init_config=ray_init_kwargs(c.ray_address, c.num_workers),
+            **kwargs,
+        )
+        collector.update_policy_weights_()
+        return collector
+    if c.num_workers > 1:
+        return MultiSyncCollector(workers, actor, **kwargs)
     return Collector(make_env_fn(), actor, auto_register_policy_transforms=True, **kwargs)
 
 
@@ -618,13 +641,23 @@ def plot_history(history: list[dict], path: Path, title: str) -> None:
 
 
 # ---------------------------------------------------------------------------- training
-def train(cfg: DictConfig, *, stop_after_frames: int | None = None) -> dict:
+def train(cfg: DictConfig, *, stop_after_frames: int | None = None, lock: bool = True) -> dict:
     """Run the recipe described by ``cfg``; returns a summary (paths, counters, returns).
 
+    The run holds ``run_dir``'s lock (:class:`run_lock.RunDirLock`) from start to end: a second
+    writer to the same directory is refused with :class:`run_lock.RunLockedError`
+    (``lock=False``: the caller holds it, e.g. a sweep task that writes there after the run).
     ``stop_after_frames`` ends the run right after the first checkpoint at or past that many
     frames, without the final checkpoint — it simulates a killed run (tests use it).
     """
     validate_config(cfg)
+    if not lock:
+        return _train(cfg, stop_after_frames)
+    with RunDirLock(cfg.run_dir):
+        return _train(cfg, stop_after_frames)
+
+
+def _train(cfg: DictConfig, stop_after_frames: int | None) -> dict:
     device = resolve_device(cfg.device)
     run_dir = Path(cfg.run_dir)
     ckpt_path = run_dir / "checkpoints" / "last.pt"
@@ -654,6 +687,7 @@ def train(cfg: DictConfig, *, stop_after_frames: int | None = None) -> dict:
     if state is not None:
         restore(parts, replay_buffer, state)
         frames, history = state["frames"], state["history"]
+    resumed_from = frames
     if cfg.compile:
         compile_parts(parts, backend=cfg.compile_backend, sac_loss=cfg.compile_sac_loss)
     logger = make_logger(cfg, run_dir, state["logger"] if state is not None else None)
@@ -753,6 +787,7 @@ def train(cfg: DictConfig, *, stop_after_frames: int | None = None) -> dict:
         "plot": str(plot_path),
         "logs": str(run_dir / "logs"),
         "frames": frames,
+        "resumed_from_frames": resumed_from,
         "counters": dict(parts.counters),
         "final_eval_return": evals[-1] if evals else None,
         "stopped_early": stopped,

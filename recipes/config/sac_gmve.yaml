@@ -19,7 +19,13 @@ collector:
   total_frames: 10000     # environment steps
   frames_per_batch: 200   # steps collected between rounds of updates
   init_random_frames: 1000  # uniform-random actions first
-  num_workers: 1          # >1: TorchRL MultiSyncCollector, one env process per worker
+  num_workers: 1          # >1: several env processes (local: MultiSyncCollector)
+  backend: local          # local: Collector / MultiSyncCollector on this machine |
+                          # ray: TorchRL RayCollector, num_workers remote collectors (1 CPU each;
+                          # pip install "torchrl-gamma[ray]"), policy weights pushed after
+                          # every round of updates, as with the local collectors
+  ray_address: null       # ray: join this cluster (e.g. auto, or head-ip:6379); null: start a
+                          # local Ray instance with num_workers CPUs
 
 replay_buffer:
   size: 200000

@@ -9,12 +9,15 @@ from torchrl_gamma.envs.registry import (
     reward_module_for,
 )
 from torchrl_gamma.envs.shaping import DepartureShapedReward
+from torchrl_gamma.envs.workers import WORKER_SEED_STRIDE, WorkerEnv
 
 __all__ = [
     "ENVIRONMENTS",
     "ContinuousAcrobotEnv",
     "DepartureShapedReward",
     "EnvironmentSpec",
+    "WORKER_SEED_STRIDE",
+    "WorkerEnv",
     "acrobot_shaped_reward",
     "make_env",
     "make_gym_env",

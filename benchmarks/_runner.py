@@ -1,0 +1,115 @@
+"""The benchmarks' job runner: every job a Ray task, on this machine or on a cluster.
+
+``benchmarks/control.py`` (one recipe run per task) and ``benchmarks/prediction.py`` (one
+(env, γ) cell per task) both run their jobs through :func:`run_tasks`:
+
+* by default on a local Ray instance of ``workers`` CPUs that the script starts and stops;
+* with ``address`` (``"auto"`` or ``"head-ip:6379"``), on an existing cluster, as many tasks
+  at once as it has CPUs.
+
+Each task takes one CPU and runs torch on one thread. Results come back to the driver through
+Ray (the task's return value); the files a task writes (run directories, checkpoints, caches)
+go to paths that must be on a filesystem every node shares — the same checkout path on every
+node, ``--out`` on shared storage — which is also what lets a task that a node's death cut
+short resume from its checkpoint elsewhere (Ray retries tasks whose worker died, up to
+``max_retries`` times). When the driver stops — Ctrl-C, ``kill``, a finished job — Ray cancels
+its tasks and stops their processes: no orphan keeps writing (and the run-directory lock,
+``recipes/run_lock.py``, refuses a second writer even if one did).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+
+BENCH = Path(__file__).resolve().parent
+ROOT = BENCH.parent
+sys.path.insert(0, str(ROOT / "recipes"))
+from ray_runtime import import_ray, ray_init_kwargs  # noqa: E402
+
+__all__ = ["add_runner_arguments", "run_tasks"]
+
+
+def add_runner_arguments(parser, workers: int = 2) -> None:
+    """``--workers`` and ``--address``, the same in every benchmark script."""
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=workers,
+        help="CPUs of the local Ray instance (tasks at once)",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="join this Ray cluster (auto, or head-ip:6379) instead of starting a local one",
+    )
+
+
+def _task_environment() -> dict:
+    """What a task process needs, on any node: the benchmarks and recipes importable (paths of
+    this checkout, the same on every node), one thread per task, no progress bars."""
+    path = [str(BENCH), str(ROOT / "recipes")]
+    if os.environ.get("PYTHONPATH"):
+        path.append(os.environ["PYTHONPATH"])
+    return {
+        "env_vars": {
+            "PYTHONPATH": os.pathsep.join(path),
+            "OMP_NUM_THREADS": "1",
+            "TQDM_DISABLE": "1",
+        }
+    }
+
+
+def _one_thread(fn: Callable, *args):
+    import torch
+
+    torch.set_num_threads(1)
+    return fn(*args)
+
+
+def run_tasks(
+    fn: Callable,
+    jobs: Iterable[tuple],
+    *,
+    workers: int = 2,
+    address: str | None = None,
+    max_retries: int = 3,
+) -> Iterator[tuple[tuple, object]]:
+    """Run ``fn(*job)`` for every job as a Ray task; yield ``(job, result)`` as each finishes.
+
+    ``fn`` must be importable or picklable (module-level). A task's exception is raised here,
+    with the task's traceback; the other tasks are cancelled then. Ray is started here (and
+    shut down at the end) unless it already runs in this process.
+
+    Example:
+        >>> sorted(r for _, r in run_tasks(pow, [(2, 3), (3, 2)], workers=1))
+        [8, 9]
+    """
+    ray = import_ray()
+    jobs = list(jobs)
+    if not jobs:
+        return
+    started = not ray.is_initialized()
+    if started:
+        ray.init(**ray_init_kwargs(address, workers, runtime_env=_task_environment()))
+    # SIGTERM (kill, a scheduler's stop) unwinds like Ctrl-C: the finally below cancels tasks
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, signal.default_int_handler) if main else None
+    task = ray.remote(num_cpus=1, max_retries=max_retries)(_one_thread)
+    pending = {task.remote(fn, *job): job for job in jobs}
+    try:
+        while pending:
+            (ref,), _ = ray.wait(list(pending), num_returns=1)
+            job = pending.pop(ref)
+            yield job, ray.get(ref)
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        if main:
+            signal.signal(signal.SIGTERM, previous)
+        if started:
+            ray.shutdown()
