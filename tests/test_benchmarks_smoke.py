@@ -62,6 +62,30 @@ def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypat
     assert summary.stat().st_mtime_ns == stamp
 
 
+def test_collector_speed_smoke_times_the_ray_collector_beside_the_local_one(
+    tmp_path, capsys, monkeypatch
+):
+    monkeypatch.syspath_prepend(str(BENCH))
+    import collector_speed
+
+    collector_speed.main(["--smoke", "--out", str(tmp_path)])
+    rows = (tmp_path / "collector_speed.csv").read_text().splitlines()
+    assert rows[0].startswith("env,collector,frames_per_s,ratio_to_first,startup_s")
+    assert [r.split(",")[1] for r in rows[1:]] == ["local x1", "ray x1"]
+    assert all(float(r.split(",")[2]) > 0 for r in rows[1:])
+
+
+def test_sweep_overhead_smoke_runs_both_runners(tmp_path, capsys, monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCH))
+    import sweep_overhead
+
+    sweep_overhead.main(["--smoke", "--out", str(tmp_path)])
+    header, row = (tmp_path / "sweep_overhead.csv").read_text().splitlines()
+    values = dict(zip(header.split(","), row.split(","), strict=True))
+    assert float(values["pool_s"]) > 0 and float(values["ray_s"]) > 0
+    assert "overhead" in capsys.readouterr().out
+
+
 def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     """Tiny run: trains a policy, ground truth, two γ-model families, plus any saved
     GammaModelModule given by --load; writes per-start and summary CSVs and the figures."""

@@ -1,0 +1,106 @@
+"""Ray's cost on a sweep: the same control runs through the Ray runner and a process pool.
+
+``benchmarks/control.py`` runs its jobs through ``_runner.run_tasks`` (Ray tasks). Before
+issue 14 it ran them on a ``ProcessPoolExecutor`` of spawned processes; that runner is kept
+here, and only here, as the baseline. Both run exactly the same jobs (``control.run_one``:
+SAC on Pendulum, ``--runs`` seeds, ``--frames`` frames each, ``--workers`` at once) into fresh
+directories, alternating runner by runner over ``--rounds`` rounds. Reported: sweep wall time
+of each (median over rounds), Ray's overhead as a ratio and in seconds (a fixed cost: Ray's
+start, task processes' start and imports; it shrinks relative to longer runs).
+
+    python benchmarks/sweep_overhead.py --out docs/results/ray   # the README's numbers
+    python benchmarks/sweep_overhead.py --smoke
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import multiprocessing
+import os
+import statistics
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+BENCH = Path(__file__).resolve().parent
+ROOT = BENCH.parent
+sys.path.insert(0, str(BENCH))
+import control  # noqa: E402
+from _runner import run_tasks  # noqa: E402
+
+
+def pool_sweep(jobs, workers: int) -> None:
+    """The pre-Ray runner of control.py: spawned worker processes, one job each at a time."""
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        for fut in as_completed([pool.submit(control.run_one, *job) for job in jobs]):
+            fut.result()
+
+
+def ray_sweep(jobs, workers: int) -> None:
+    for _ in run_tasks(control.run_one, jobs, workers=workers):
+        pass
+
+
+RUNNERS = {"process pool": pool_sweep, "ray": ray_sweep}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=4, help="runs per sweep (seeds)")
+    parser.add_argument("--frames", type=int, default=3000, help="frames per run")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--out", default=str(ROOT / "results" / "ray"))
+    parser.add_argument("--smoke", action="store_true")
+    args = parser.parse_args(argv)
+    if args.smoke:
+        args.runs, args.frames, args.rounds = 1, 200, 1
+    os.environ["TQDM_DISABLE"] = "1"
+    times = {name: [] for name in RUNNERS}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(args.rounds):
+            for name, sweep in RUNNERS.items():
+                out = Path(tmp) / f"{name.replace(' ', '_')}{r}"
+                jobs = [
+                    ("pendulum", "sac", s, args.frames, str(out / f"seed{s}"), args.smoke)
+                    for s in range(args.runs)
+                ]
+                start = time.perf_counter()
+                sweep(jobs, args.workers)
+                times[name].append(time.perf_counter() - start)
+                print(f"round {r}: {name:12s} {times[name][-1]:7.1f} s", flush=True)
+    pool, ray = (statistics.median(times[n]) for n in RUNNERS)
+    row = dict(
+        runs=args.runs,
+        frames=args.frames,
+        workers=args.workers,
+        rounds=args.rounds,
+        pool_s=round(pool, 2),
+        ray_s=round(ray, 2),
+        overhead_ratio=round(ray / pool - 1, 4),
+        overhead_s=round(ray - pool, 2),
+        pool_rounds_s=" ".join(f"{t:.1f}" for t in times["process pool"]),
+        ray_rounds_s=" ".join(f"{t:.1f}" for t in times["ray"]),
+    )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "sweep_overhead.csv"
+    new = not path.exists()
+    with open(path, "a", newline="") as f:  # one row per configuration measured
+        w = csv.DictWriter(f, fieldnames=list(row))
+        if new:
+            w.writeheader()
+        w.writerow(row)
+    print(
+        f"\n{args.runs} runs × {args.frames} frames on {args.workers} workers: process pool "
+        f"{pool:.1f} s, Ray {ray:.1f} s, overhead {100 * (ray / pool - 1):+.1f} % "
+        f"({ray - pool:+.1f} s); appended to {path}"
+    )
+
+
+if __name__ == "__main__":
+    main()
