@@ -1,7 +1,8 @@
 """The benchmarks' job runner: every job a Ray task, on this machine or on a cluster.
 
 ``benchmarks/control.py`` (one recipe run per task) and ``benchmarks/prediction.py`` (one
-(env, γ) cell per task) both run their jobs through :func:`run_tasks`:
+γ-model at one (env, γ) per task, after one task per (env, γ) that simulates its ground truth
+into the cache) both run their jobs through :func:`run_tasks`:
 
 * by default on a local Ray instance of ``workers`` CPUs that the script starts and stops;
 * with ``address`` (``"auto"`` or ``"head-ip:6379"``), on an existing cluster, as many tasks
@@ -24,6 +25,7 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 BENCH = Path(__file__).resolve().parent
@@ -31,7 +33,7 @@ ROOT = BENCH.parent
 sys.path.insert(0, str(ROOT / "recipes"))
 from ray_runtime import import_ray, ray_init_kwargs  # noqa: E402
 
-__all__ = ["add_runner_arguments", "run_tasks"]
+__all__ = ["add_runner_arguments", "ray_session", "run_tasks"]
 
 
 def add_runner_arguments(parser, workers: int = 2) -> None:
@@ -89,13 +91,30 @@ def run_tasks(
         >>> sorted(r for _, r in run_tasks(pow, [(2, 3), (3, 2)], workers=1))
         [8, 9]
     """
-    ray = import_ray()
     jobs = list(jobs)
     if not jobs:
         return
+    with ray_session(workers=workers, address=address) as ray:
+        yield from _run(ray, fn, jobs, max_retries)
+
+
+@contextmanager
+def ray_session(*, workers: int = 2, address: str | None = None):
+    """Ray for the ``with`` block: started here (local, ``workers`` CPUs) or joined
+    (``address``), and shut down at its end — unless Ray already ran in this process, which
+    it then leaves as it was. Several :func:`run_tasks` calls inside share one instance."""
+    ray = import_ray()
     started = not ray.is_initialized()
     if started:
         ray.init(**ray_init_kwargs(address, workers, runtime_env=_task_environment()))
+    try:
+        yield ray
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _run(ray, fn, jobs, max_retries):
     # SIGTERM (kill, a scheduler's stop) unwinds like Ctrl-C: the finally below cancels tasks
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, signal.default_int_handler) if main else None
@@ -111,5 +130,3 @@ def run_tasks(
             ray.cancel(ref, force=True)
         if main:
             signal.signal(signal.SIGTERM, previous)
-        if started:
-            ray.shutdown()

@@ -1,14 +1,74 @@
-"""Summary statistics of learning curves over seeds: bootstrap bands, AUC, steps to threshold."""
+"""Summary statistics of learning curves over seeds, as the field reports them (``rliable``).
+
+Intervals are ``rliable``'s stratified percentile bootstrap (Agarwal et al. 2021, *Deep RL at the
+Edge of the Statistical Precipice*): resampling runs (seeds) within each task. Point estimates:
+the mean, the interquartile mean (IQM: the mean of the middle 50 % of runs, robust to one
+outlying seed), and the probability of improvement P(X > Y) (Mann-Whitney U / (n_x n_y)).
+Plus the curve summaries the control benchmark tabulates: area under the curve and the first
+step at which a curve reaches a threshold.
+"""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
-__all__ = ["area_under_curve", "bootstrap_ci", "steps_to_threshold"]
+__all__ = [
+    "area_under_curve",
+    "bootstrap_ci",
+    "iqm_ci",
+    "probability_of_improvement_ci",
+    "steps_to_threshold",
+]
+
+REPS = 2000  # bootstrap replications: 95 % bounds to ~0.01 of a seed-spread unit
 
 
-def bootstrap_ci(values, num_resamples: int = 2000, level: float = 0.95, seed: int = 0):
-    """Mean over axis 0 (seeds) and its percentile-bootstrap confidence interval.
+def _rliable():
+    try:
+        from rliable import library, metrics
+    except ImportError as err:
+        raise ImportError(
+            'the benchmarks\' statistics use rliable: pip install "torchrl-gamma[bench]"'
+        ) from err
+    return library, metrics
+
+
+def _check(values) -> np.ndarray:
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim < 1 or len(values) == 0 or not np.isfinite(values).all():
+        raise ValueError(f"need a non-empty [S, ...] array of finite values, got {values.shape}")
+    return values
+
+
+def _estimates(scores: dict, aggregate, num_resamples: int, level: float, seed: int):
+    library, _ = _rliable()
+    with warnings.catch_warnings():  # arch's notice that it will prefer numpy Generators
+        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+        return library.get_interval_estimates(
+            scores,
+            aggregate,
+            reps=num_resamples,
+            confidence_interval_size=level,
+            random_state=np.random.RandomState(seed),
+        )
+
+
+def _interval(values: np.ndarray, aggregate, num_resamples: int, level: float, seed: int):
+    """rliable's stratified bootstrap of ``aggregate`` over the seeds (axis 0) of ``values``."""
+    flat = values.reshape(len(values), -1)
+    point, interval = _estimates({"x": flat}, aggregate, num_resamples, level, seed)
+    shape = values.shape[1:]
+    return (
+        point["x"].reshape(shape),
+        interval["x"][0].reshape(shape),
+        interval["x"][1].reshape(shape),
+    )
+
+
+def bootstrap_ci(values, num_resamples: int = REPS, level: float = 0.95, seed: int = 0):
+    """Mean over axis 0 (seeds) and its stratified-bootstrap confidence interval (rliable).
 
     Args:
         values: ``[S, ...]`` one row per seed (NaN rows are not allowed).
@@ -22,17 +82,52 @@ def bootstrap_ci(values, num_resamples: int = 2000, level: float = 0.95, seed: i
         >>> float(m[0]), bool(lo[0] < 1.5 < hi[0])
         (1.5, True)
     """
-    values = np.asarray(values, dtype=np.float64)
-    if values.ndim < 1 or len(values) == 0 or not np.isfinite(values).all():
-        raise ValueError(f"need a non-empty [S, ...] array of finite values, got {values.shape}")
+    values = _check(values)
     mean = values.mean(0)
     if len(values) == 1:
         return mean, mean.copy(), mean.copy()
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(values), size=(num_resamples, len(values)))
-    means = values[idx].mean(1)
-    alpha = (1 - level) / 2
-    return mean, np.quantile(means, alpha, axis=0), np.quantile(means, 1 - alpha, axis=0)
+    return _interval(values, lambda x: x.mean(0), num_resamples, level, seed)
+
+
+def iqm_ci(values, num_resamples: int = REPS, level: float = 0.95, seed: int = 0):
+    """Interquartile mean over seeds (axis 0) of ``values [S, ...]`` and its interval (rliable's
+    ``aggregate_iqm`` per column: the 25 %-trimmed mean).
+
+    Example:
+        >>> iqm, lo, hi = iqm_ci(np.array([[0.0], [1.0], [2.0], [100.0]]))
+        >>> float(iqm[0])  # the outlier does not move it
+        1.5
+    """
+    values = _check(values)
+    _, metrics = _rliable()
+
+    def aggregate(x):
+        return np.array([metrics.aggregate_iqm(x[:, j]) for j in range(x.shape[1])])
+
+    if len(values) == 1:
+        return values[0], values[0].copy(), values[0].copy()
+    return _interval(values, aggregate, num_resamples, level, seed)
+
+
+def probability_of_improvement_ci(x, y, num_resamples: int = REPS, level: float = 0.95, seed=0):
+    """P(X > Y) for scores ``x [S_x]`` and ``y [S_y]`` of one task (ties count a half), with
+    its stratified-bootstrap interval (rliable's ``probability_of_improvement``).
+
+    Example:
+        >>> p, lo, hi = probability_of_improvement_ci([3.0, 4.0, 5.0], [0.0, 1.0, 2.0])
+        >>> float(p)
+        1.0
+    """
+    x, y = _check(x).reshape(-1, 1), _check(y).reshape(-1, 1)
+    _, metrics = _rliable()
+    point, interval = _estimates(
+        {"xy": [x, y]},
+        lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
+        num_resamples,
+        level,
+        seed,
+    )
+    return float(point["xy"][0]), float(interval["xy"][0][0]), float(interval["xy"][1][0])
 
 
 def area_under_curve(frames, returns) -> np.ndarray:

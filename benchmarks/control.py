@@ -34,7 +34,13 @@ BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
 sys.path.insert(0, str(BENCH))
 from _runner import add_runner_arguments, run_tasks  # noqa: E402
-from _stats import area_under_curve, bootstrap_ci, steps_to_threshold  # noqa: E402
+from _stats import (  # noqa: E402
+    area_under_curve,
+    bootstrap_ci,
+    iqm_ci,
+    probability_of_improvement_ci,
+    steps_to_threshold,
+)
 
 # method -> (recipe config, overrides)
 METHODS = {
@@ -173,8 +179,14 @@ def _fmt(mean, lo, hi, digits=0):
     return f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
-def analyse(out: Path, envs, methods, seeds) -> list[dict]:
-    """Curves CSV, table (CSV + markdown) and the figure from the finished runs."""
+def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict]:
+    """Curves CSV, table (CSV + markdown) and the figure from the finished runs.
+
+    Per env and method, over seeds (rliable's stratified bootstrap, 95 %): mean final return
+    and AUC with intervals, the AUC's IQM, steps to the env's threshold, and against
+    ``baseline`` (when it ran): P(method's AUC > baseline's) and the steps the method's mean
+    curve needs to reach the baseline's mean final return, as a fraction of the baseline's own.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -184,6 +196,7 @@ def analyse(out: Path, envs, methods, seeds) -> list[dict]:
     fig, axes = plt.subplots(1, len(envs), figsize=(4.5 * len(envs), 3.6), squeeze=False)
     for ax, env in zip(axes[0], envs, strict=True):
         threshold = ENVS[env]["threshold"]
+        found = {}
         for method in methods:
             curves, frames = [], None
             for seed in seeds:
@@ -199,19 +212,37 @@ def analyse(out: Path, envs, methods, seeds) -> list[dict]:
                     dict(env=env, method=method, seed=seed, frames=a, eval_return=b)
                     for a, b in zip(f, r, strict=True)
                 ]
-            if not curves:
-                continue
-            curves = np.array(curves)
+            if curves:
+                found[method] = (frames, np.array(curves))
+        base = found.get(baseline)
+        for method, (frames, curves) in found.items():
             mean, lo, hi = bootstrap_ci(curves)
             ax.plot(frames, mean, label=f"{method} ({len(curves)} seeds)")
             ax.fill_between(frames, lo, hi, alpha=0.2)
             final = bootstrap_ci(curves[:, -1])
-            auc = bootstrap_ci(area_under_curve(frames, curves))
+            aucs = area_under_curve(frames, curves)
+            auc, iqm = bootstrap_ci(aucs), iqm_ci(aucs)
             steps = steps_to_threshold(frames, curves, threshold)
             reached = np.isfinite(steps)
             # seeds that never reach it count as the budget (a censored, optimistic number)
             censored = np.where(reached, steps, frames[-1])
             st = bootstrap_ci(censored) if reached.any() else (np.inf,) * 3
+            vs = dict(p_improve=np.nan, p_improve_lo=np.nan, p_improve_hi=np.nan)
+            vs.update(
+                steps_to_base_final=np.nan, base_steps_to_final=np.nan, frac_base_steps=np.nan
+            )
+            if base is not None and method != baseline and base[0] == frames:
+                base_aucs = area_under_curve(frames, base[1])
+                p = probability_of_improvement_ci(aucs, base_aucs)
+                vs.update(p_improve=p[0], p_improve_lo=p[1], p_improve_hi=p[2])
+                target = base[1][:, -1].mean()  # the baseline's mean final return
+                ours = steps_to_threshold(frames, curves.mean(0, keepdims=True), target)[0]
+                theirs = steps_to_threshold(frames, base[1].mean(0, keepdims=True), target)[0]
+                vs.update(
+                    steps_to_base_final=ours,
+                    base_steps_to_final=theirs,
+                    frac_base_steps=ours / theirs,
+                )
             table.append(
                 dict(
                     env=env,
@@ -229,6 +260,11 @@ def analyse(out: Path, envs, methods, seeds) -> list[dict]:
                     steps=float(st[0]),
                     steps_lo=float(st[1]),
                     steps_hi=float(st[2]),
+                    auc_iqm=float(iqm[0]),
+                    auc_iqm_lo=float(iqm[1]),
+                    auc_iqm_hi=float(iqm[2]),
+                    baseline=baseline,
+                    **{k: float(v) for k, v in vs.items()},
                 )
             )
         ax.axhline(threshold, color="grey", lw=0.8, ls=":")
@@ -243,22 +279,39 @@ def analyse(out: Path, envs, methods, seeds) -> list[dict]:
         _write_csv(out / "curves.csv", rows)
     if table:
         _write_csv(out / "table.csv", table)
-        lines = [
-            "| env | method | seeds | final return | AUC (mean return) | steps to threshold "
-            "(reached) |",
-            "|---|---|---|---|---|---|",
-        ]
-        for t in table:
-            steps = _fmt(t["steps"], t["steps_lo"], t["steps_hi"])
-            lines.append(
-                f"| {t['env']} | {t['method']} | {t['seeds']} | "
-                f"{_fmt(t['final'], t['final_lo'], t['final_hi'])} | "
-                f"{_fmt(t['auc'], t['auc_lo'], t['auc_hi'])} | "
-                f"{steps} (≥ {t['threshold']:g}: {t['reached']}) |"
-            )
-        (out / "table.md").write_text("\n".join(lines) + "\n")
-        print("\n".join(lines))
+        (out / "table.md").write_text(table_markdown(table))
+        print(table_markdown(table))
     return table
+
+
+def table_markdown(table: list[dict]) -> str:
+    """The table as markdown: mean [95 % interval] over seeds; IQM of the AUC; against the
+    baseline, P(AUC > baseline's) and the fraction of the baseline's steps needed to reach its
+    final return (< 1: faster; "never": not reached in the budget)."""
+    lines = [
+        "| env | method | seeds | final return | AUC (mean return) | AUC IQM | steps to threshold "
+        "(reached) | P(AUC > base) | steps to base's final (× base's) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for t in table:
+        steps = _fmt(t["steps"], t["steps_lo"], t["steps_hi"])
+        if np.isnan(t["p_improve"]):
+            p_improve = frac = "–"
+        else:
+            p_improve = _fmt(t["p_improve"], t["p_improve_lo"], t["p_improve_hi"], 2)
+            frac = (
+                f"{t['steps_to_base_final']:.0f} ({t['frac_base_steps']:.2f}×)"
+                if np.isfinite(t["frac_base_steps"])
+                else "never"
+            )
+        lines.append(
+            f"| {t['env']} | {t['method']} | {t['seeds']} | "
+            f"{_fmt(t['final'], t['final_lo'], t['final_hi'])} | "
+            f"{_fmt(t['auc'], t['auc_lo'], t['auc_hi'])} | "
+            f"{_fmt(t['auc_iqm'], t['auc_iqm_lo'], t['auc_iqm_hi'])} | "
+            f"{steps} (≥ {t['threshold']:g}: {t['reached']}) | {p_improve} | {frac} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 DIAGNOSTICS = (

@@ -37,7 +37,7 @@ error. Measured on Pendulum at γ = 0.9 and 1,500 updates: τ = 0.005 gave EMD 1
     python benchmarks/prediction.py                  # Pendulum + Acrobot, 4 γ, 3 models
     python benchmarks/prediction.py --envs pendulum --gammas 0.99 --models flow_mle --steps 8000
     python benchmarks/prediction.py --smoke          # tiny (CI)
-    python benchmarks/prediction.py --address auto   # the cells as Ray tasks on a cluster
+    python benchmarks/prediction.py --address auto   # one Ray task per model, on a cluster
     python benchmarks/prediction.py --models "" --merge a/metrics.csv --merge b/metrics.csv --out c
 """
 
@@ -63,7 +63,7 @@ from torchrl.envs import ExplorationType, set_exploration_type  # noqa: E402
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
 sys.path.insert(0, str(BENCH))
-from _runner import add_runner_arguments, run_tasks  # noqa: E402
+from _runner import add_runner_arguments, ray_session, run_tasks  # noqa: E402
 
 from torchrl_gamma import (  # noqa: E402
     DiscountSchedule,
@@ -360,56 +360,89 @@ def value_map(env, model_list, actor, reward, gamma, grid, model_samples, rollou
 
 
 # ---------------------------------------------------------------------------------- cells
-def run_cell(env, gamma, model_names, args, loaded) -> dict:
-    """Train and evaluate every model at one (env, γ); one worker process per cell."""
+def cell_inputs(env, gamma, args) -> dict:
+    """What every model of one (env, γ) cell is evaluated on: the policy and its buffer, the
+    start pairs and their Monte-Carlo ground truth (computed here once, then cached), and —
+    for Pendulum at the largest γ — the value map's Monte-Carlo returns (cached too)."""
     torch.set_num_threads(1)
     actor, data, policy_id = load_policy(env, policy_dir(args, env), args.policy_frames, args.smoke)
-    obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
     g = torch.Generator().manual_seed(args.seed)
     idx = torch.randperm(len(data), generator=g)[: args.starts]
     obs, act = data["observation"][idx], data["action"][idx]
     truth = ground_truth(env, actor, policy_id, obs, act, gamma, args.samples, Path(args.cache))
+    return dict(actor=actor, data=data, obs=obs, act=act, truth=truth)
+
+
+def has_value_map(env, gamma, args) -> bool:
+    return env == "pendulum" and gamma == max(args.gamma_list)
+
+
+def prepare_cell(env, gamma, args) -> None:
+    """A Ray task: the cell's ground truth (and value-map returns) into the cache, before its
+    model tasks read them — so that they are simulated once, not once per model."""
+    inputs = cell_inputs(env, gamma, args)
+    if has_value_map(env, gamma, args):
+        reward = reward_module_for(env)
+        value_map(env, [], inputs["actor"], reward, gamma, *_map_args(args))
+
+
+def _map_args(args):
+    return args.grid, args.map_samples, args.map_rollouts, Path(args.cache)
+
+
+def run_model(env, gamma, name, args, loaded) -> dict:
+    """A Ray task: train (or load) one γ-model at one (env, γ) and evaluate it on the cell's
+    cached ground truth; returns its per-start rows, samples and value map (Pendulum)."""
+    inputs = cell_inputs(env, gamma, args)
+    actor, data, obs, act = (inputs[k] for k in ("actor", "data", "obs", "act"))
+    obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
     reward = reward_module_for(env)
-    rows, samples, trained = [], {}, []
-    for name in model_names:
-        if name in loaded:
-            model, seconds, steps = torch.load(loaded[name], weights_only=False), 0.0, 0
-        else:
-            spec = MODELS[name]
-            hidden = (16,) if args.smoke else spec.hidden_sizes
-            model, seconds = train_gamma_model(
-                spec, obs_dim, act_dim, data, actor, gamma, args.steps, hidden, args.seed, args.tau
-            )
-            steps = args.steps
-        model.eval()
-        per_start, samples[name] = evaluate_gamma_model(
-            model, obs, act, truth, reward, actor, gamma, seed=args.seed
+    if name in loaded:
+        model, seconds, steps = torch.load(loaded[name], weights_only=False), 0.0, 0
+    else:
+        spec = MODELS[name]
+        hidden = (16,) if args.smoke else spec.hidden_sizes
+        model, seconds = train_gamma_model(
+            spec, obs_dim, act_dim, data, actor, gamma, args.steps, hidden, args.seed, args.tau
         )
-        for r in per_start:
-            r.update(env=env, gamma=gamma, model=name, train_steps=steps, train_seconds=seconds)
-        rows += per_start
-        trained.append((name, model))
-        emd = np.mean([r["emd"] for r in per_start])
-        mse = np.mean([(r["value_model"] - r["value_mc"]) ** 2 for r in per_start])
-        print(
-            f"  {env:9s} γ={gamma:<5} {name:13s} EMD {emd:7.3f}  value MSE {mse:10.3f}  "
-            f"train {seconds:5.0f} s",
-            flush=True,
-        )
-    out = dict(rows=rows, samples=samples, truth=truth[:3], obs=obs[:3].numpy())
-    if env == "pendulum" and gamma == max(args.gamma_list):
-        out["value_map"] = value_map(
-            env,
-            trained,
-            actor,
-            reward,
-            gamma,
-            args.grid,
-            args.map_samples,
-            args.map_rollouts,
-            Path(args.cache),
-        )
+        steps = args.steps
+    model.eval()
+    per_start, samples = evaluate_gamma_model(
+        model, obs, act, inputs["truth"], reward, actor, gamma, seed=args.seed
+    )
+    for r in per_start:
+        r.update(env=env, gamma=gamma, model=name, train_steps=steps, train_seconds=seconds)
+    emd = np.mean([r["emd"] for r in per_start])
+    mse = np.mean([(r["value_model"] - r["value_mc"]) ** 2 for r in per_start])
+    print(
+        f"  {env:9s} γ={gamma:<5} {name:13s} EMD {emd:7.3f}  value MSE {mse:10.3f}  "
+        f"train {seconds:5.0f} s",
+        flush=True,
+    )
+    out = dict(rows=per_start, samples=samples, truth=inputs["truth"][:3], obs=obs[:3].numpy())
+    if has_value_map(env, gamma, args):
+        out["value_map"] = value_map(env, [(name, model)], actor, reward, gamma, *_map_args(args))
     return out
+
+
+def merge_cells(jobs, results: dict, models) -> dict:
+    """Per (env, γ): the models' rows, samples and value maps together, in ``models`` order."""
+    cells = {}
+    for job in jobs:
+        parts = [results[(*job, name)] for name in models]
+        cell = dict(
+            rows=[r for p in parts for r in p["rows"]],
+            samples={name: p["samples"] for name, p in zip(models, parts, strict=True)},
+            truth=parts[0]["truth"],
+            obs=parts[0]["obs"],
+        )
+        if "value_map" in parts[0]:
+            th, thd, maps = parts[0]["value_map"]
+            for p in parts[1:]:
+                maps.update(p["value_map"][2])
+            cell["value_map"] = (th, thd, maps)
+        cells[job] = cell
+    return cells
 
 
 def policy_dir(args, env) -> Path:
@@ -655,12 +688,14 @@ def main(argv=None):
     jobs = [(env, gamma) for env in envs for gamma in args.gamma_list] if models else []
     for env in dict.fromkeys(env for env, _ in jobs):  # each policy once, before the workers
         load_policy(env, policy_dir(args, env), args.policy_frames, args.smoke)
-    # one (env, γ) cell per Ray task (its models share the ground truth and the value map);
-    # the cells come back through Ray, the caches they write go to --cache
-    tasks = [(*job, models, args, loaded) for job in jobs]
-    done = run_tasks(run_cell, tasks, workers=args.workers, address=args.address)
-    cells = {task[:2]: cell for task, cell in done}
-    cells = {job: cells[job] for job in jobs}  # the plots' order, not the finishing order
+    # Ray tasks: first each (env, γ) cell's ground truth into the cache (--cache, shared by
+    # every node), then one task per (env, γ, model); results come back through Ray
+    with ray_session(workers=args.workers, address=args.address):
+        for _ in run_tasks(prepare_cell, [(*job, args) for job in jobs]):
+            pass
+        tasks = [(*job, name, args, loaded) for job in jobs for name in models]
+        results = {task[:3]: out for task, out in run_tasks(run_model, tasks)}
+    cells = merge_cells(jobs, results, models)
     rows = [r for c in cells.values() for r in c["rows"]]
     here = list(models)  # the models with samples (plots of samples show these)
     for path in args.merge:

@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from _stats import area_under_curve, bootstrap_ci, steps_to_threshold  # noqa: E402
+from _stats import (  # noqa: E402
+    area_under_curve,
+    bootstrap_ci,
+    iqm_ci,
+    probability_of_improvement_ci,
+    steps_to_threshold,
+)
 
 
 def test_bootstrap_interval_covers_mean_at_the_stated_rate():
@@ -44,3 +50,21 @@ def test_steps_to_threshold():
     out = steps_to_threshold(frames, [[-900, -300, -500], [-900, -800, -100], [-1, -1, -1]], -400)
     np.testing.assert_array_equal(out, [1000, 1500, 500])
     assert np.isinf(steps_to_threshold(frames, [[-900, -900, -900]], -400)[0])
+
+
+def test_iqm_is_the_trimmed_mean_and_ignores_an_outlier():
+    values = np.array([[0.0, 5.0], [1.0, 5.0], [2.0, 5.0], [3.0, 5.0], [1000.0, 5.0]])
+    iqm, lo, hi = iqm_ci(values)
+    # 5 runs: rliable's IQM trims 25 % from each end (scipy trim_mean): runs 1, 2, 3 remain
+    np.testing.assert_allclose(iqm, [2.0, 5.0])
+    assert lo[0] <= 2.0 <= hi[0]  # (resamples that draw the outlier twice widen hi)
+    np.testing.assert_allclose([lo[1], hi[1]], [5.0, 5.0])  # no spread, no interval
+
+
+def test_probability_of_improvement():
+    assert probability_of_improvement_ci([3.0, 4.0, 5.0], [0.0, 1.0, 2.0])[0] == 1.0
+    assert probability_of_improvement_ci([0.0, 1.0, 2.0], [3.0, 4.0, 5.0])[0] == 0.0
+    # 1 > 0 and 1 < 2 and 3 > 0, 3 > 2: 3 of 4 pairs
+    p, lo, hi = probability_of_improvement_ci([1.0, 3.0], [0.0, 2.0])
+    assert p == 0.75 and 0 <= lo <= p <= hi <= 1
+    assert probability_of_improvement_ci([1.0, 1.0], [1.0, 1.0])[0] == 0.5  # ties: a half
