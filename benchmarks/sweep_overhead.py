@@ -5,8 +5,10 @@ issue 14 it ran them on a ``ProcessPoolExecutor`` of spawned processes; that run
 here, and only here, as the baseline. Both run exactly the same jobs (``control.run_one``:
 SAC on Pendulum, ``--runs`` seeds, ``--frames`` frames each, ``--workers`` at once) into fresh
 directories, alternating runner by runner over ``--rounds`` rounds. Reported: sweep wall time
-of each (median over rounds), Ray's overhead as a ratio and in seconds (a fixed cost: Ray's
-start, task processes' start and imports; it shrinks relative to longer runs).
+of each (median over rounds), Ray's overhead as a ratio and in seconds, and the mean time of
+the runs' own training loops under each runner (if those are equal, the overhead is start-up
+and scheduling — Ray's start, task processes' start and imports — which longer runs amortise;
+if not, the runs themselves ran slower beside Ray's processes).
 
     python benchmarks/sweep_overhead.py --out docs/results/ray   # the README's numbers
     python benchmarks/sweep_overhead.py --smoke
@@ -32,17 +34,17 @@ import control  # noqa: E402
 from _runner import run_tasks  # noqa: E402
 
 
-def pool_sweep(jobs, workers: int) -> None:
-    """The pre-Ray runner of control.py: spawned worker processes, one job each at a time."""
+def pool_sweep(jobs, workers: int) -> list[float]:
+    """The pre-Ray runner of control.py: spawned worker processes, one job each at a time.
+    Returns each run's own training time (``wall_time_s`` of its summary)."""
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        for fut in as_completed([pool.submit(control.run_one, *job) for job in jobs]):
-            fut.result()
+        futures = [pool.submit(control.run_one, *job) for job in jobs]
+        return [fut.result()["wall_time_s"] for fut in as_completed(futures)]
 
 
-def ray_sweep(jobs, workers: int) -> None:
-    for _ in run_tasks(control.run_one, jobs, workers=workers):
-        pass
+def ray_sweep(jobs, workers: int) -> list[float]:
+    return [s["wall_time_s"] for _, s in run_tasks(control.run_one, jobs, workers=workers)]
 
 
 RUNNERS = {"process pool": pool_sweep, "ray": ray_sweep}
@@ -61,6 +63,7 @@ def main(argv=None):
         args.runs, args.frames, args.rounds = 1, 200, 1
     os.environ["TQDM_DISABLE"] = "1"
     times = {name: [] for name in RUNNERS}
+    run_times = {name: [] for name in RUNNERS}  # the runs' own training loops
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
             for name, sweep in RUNNERS.items():
@@ -70,7 +73,7 @@ def main(argv=None):
                     for s in range(args.runs)
                 ]
                 start = time.perf_counter()
-                sweep(jobs, args.workers)
+                run_times[name] += sweep(jobs, args.workers)
                 times[name].append(time.perf_counter() - start)
                 print(f"round {r}: {name:12s} {times[name][-1]:7.1f} s", flush=True)
     pool, ray = (statistics.median(times[n]) for n in RUNNERS)
@@ -83,18 +86,22 @@ def main(argv=None):
         ray_s=round(ray, 2),
         overhead_ratio=round(ray / pool - 1, 4),
         overhead_s=round(ray - pool, 2),
+        # mean time of a run's own loop: separates slower runs from start-up and scheduling
+        pool_run_s=round(statistics.mean(run_times["process pool"]), 2),
+        ray_run_s=round(statistics.mean(run_times["ray"]), 2),
         pool_rounds_s=" ".join(f"{t:.1f}" for t in times["process pool"]),
         ray_rounds_s=" ".join(f"{t:.1f}" for t in times["ray"]),
     )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "sweep_overhead.csv"
-    new = not path.exists()
-    with open(path, "a", newline="") as f:  # one row per configuration measured
-        w = csv.DictWriter(f, fieldnames=list(row))
-        if new:
-            w.writeheader()
-        w.writerow(row)
+    path = out / "sweep_overhead.csv"  # one row per measurement, earlier rows kept
+    rows = list(csv.DictReader(open(path))) if path.exists() else []
+    rows.append(row)
+    fields = list(dict.fromkeys(k for r in rows for k in r))  # older rows: new columns empty
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields, restval="")
+        w.writeheader()
+        w.writerows(rows)
     print(
         f"\n{args.runs} runs × {args.frames} frames on {args.workers} workers: process pool "
         f"{pool:.1f} s, Ray {ray:.1f} s, overhead {100 * (ray / pool - 1):+.1f} % "
