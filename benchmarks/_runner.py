@@ -105,8 +105,19 @@ def ray_session(*, workers: int = 2, address: str | None = None):
     it then leaves as it was. Several :func:`run_tasks` calls inside share one instance."""
     ray = import_ray()
     started = not ray.is_initialized()
-    if started:
+    if started and address:  # remote nodes get the task environment from Ray
         ray.init(**ray_init_kwargs(address, workers, runtime_env=_task_environment()))
+    elif started:
+        # A local instance's workers inherit this process's environment: set it for Ray's
+        # start instead of a runtime_env, so that the workers Ray pre-starts run the tasks
+        # (a runtime_env would start new ones: ~1.3 s more here, and two idle processes)
+        saved = dict(os.environ)
+        os.environ.update(_task_environment()["env_vars"])
+        try:
+            ray.init(**ray_init_kwargs(None, workers))
+        finally:
+            os.environ.clear()
+            os.environ.update(saved)
     try:
         yield ray
     finally:
