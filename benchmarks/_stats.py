@@ -44,15 +44,22 @@ def _check(values) -> np.ndarray:
 
 def _estimates(scores: dict, aggregate, num_resamples: int, level: float, seed: int):
     library, _ = _rliable()
-    with warnings.catch_warnings():  # arch's notice that it will prefer numpy Generators
-        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
-        return library.get_interval_estimates(
-            scores,
-            aggregate,
-            reps=num_resamples,
-            confidence_interval_size=level,
-            random_state=np.random.RandomState(seed),
-        )
+    # rliable's StratifiedBootstrap draws its indices from numpy's global RNG (not from the
+    # random_state it is given): seed it for reproducible intervals, then restore it
+    state = np.random.get_state()  # noqa: NPY002 (rliable uses the legacy global RNG)
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        with warnings.catch_warnings():  # arch's notice that it will prefer numpy Generators
+            warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+            return library.get_interval_estimates(
+                scores,
+                aggregate,
+                reps=num_resamples,
+                confidence_interval_size=level,
+                random_state=np.random.RandomState(seed),
+            )
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
 
 
 def _interval(values: np.ndarray, aggregate, num_resamples: int, level: float, seed: int):

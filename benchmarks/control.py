@@ -324,20 +324,30 @@ DIAGNOSTICS = (
 )
 
 
-def diagnostics(out: Path, envs, seeds, method: str = "gmve_diag") -> list[dict]:
-    """The learned-vs-oracle target diagnostic of ``method``'s runs (``gmve.oracle_diagnostic``,
-    logged by the recipe's CSV logger): ``diagnostic.csv`` and ``diagnostic.png``."""
+# logged scalars exported per method: (CSV logger group, metrics, output name, panel title)
+LOGGED = {
+    "gmve_diag": ("gmve_diag", DIAGNOSTICS, "diagnostic", "learned γ-MVE target − oracle's"),
+    # STEVE's mean weight on each horizon's candidate (h0: TD(0), h1: the γ-MVE expansion)
+    "gmve_steve": ("gmve", ("weight_h0", "weight_h1"), "steve_weights", "mean horizon weights"),
+}
+
+
+def logged_scalars(out: Path, envs, seeds, method: str = "gmve_diag") -> list[dict]:
+    """Scalars that ``method``'s runs logged through the recipe's CSV logger (:data:`LOGGED`:
+    the learned-vs-oracle target diagnostic of ``gmve.oracle_diagnostic``, STEVE's weights),
+    per env, seed and logged step: ``<name>.csv`` and ``<name>.png`` (mean over seeds)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    group, metrics, name, title = LOGGED[method]
     rows = []
     for env in envs:
         for seed in seeds:
             logs = out / "runs" / env / method / f"seed{seed}" / "logs"
-            for name in DIAGNOSTICS:
-                for path in logs.rglob(f"gmve_diag/{name}.csv"):
+            for metric in metrics:
+                for path in logs.rglob(f"{group}/{metric}.csv"):
                     for line in path.read_text().splitlines():
                         step, value = line.split(",")[:2]
                         rows.append(
@@ -345,29 +355,29 @@ def diagnostics(out: Path, envs, seeds, method: str = "gmve_diag") -> list[dict]
                                 env=env,
                                 seed=seed,
                                 frames=int(float(step)),
-                                metric=name,
+                                metric=metric,
                                 value=float(value),
                             )
                         )
     if not rows:
         return rows
-    _write_csv(out / "diagnostic.csv", rows)
+    _write_csv(out / f"{name}.csv", rows)
     envs_seen = sorted({r["env"] for r in rows})
     fig, axes = plt.subplots(1, len(envs_seen), figsize=(5 * len(envs_seen), 3.6), squeeze=False)
     for ax, env in zip(axes[0], envs_seen, strict=True):
-        for name in DIAGNOSTICS:
+        for metric in metrics:
             pts = defaultdict(list)
             for r in rows:
-                if r["env"] == env and r["metric"] == name:
+                if r["env"] == env and r["metric"] == metric:
                     pts[r["frames"]].append(r["value"])
             frames = sorted(pts)
-            ax.plot(frames, [np.mean(pts[f]) for f in frames], label=name)
+            ax.plot(frames, [np.mean(pts[f]) for f in frames], label=metric)
         ax.axhline(0, color="grey", lw=0.8)
-        ax.set_title(f"{env}: learned γ-MVE target − oracle's ({method})")
+        ax.set_title(f"{env}: {title} ({method})")
         ax.set_xlabel("environment steps")
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "diagnostic.png", dpi=110)
+    fig.savefig(out / f"{name}.png", dpi=110)
     plt.close(fig)
     return rows
 
@@ -433,9 +443,11 @@ def main(argv=None):
                 f"({s['wall_time_s']:.0f} s{resumed})",
                 flush=True,
             )
-    analyse(out, envs, [*methods, *[m for m in sweep if args.sweep_env in envs]], seeds)
-    if "gmve_diag" in methods:
-        diagnostics(out, envs, seeds)
+    ran = [*methods, *[m for m in sweep if args.sweep_env in envs]]
+    analyse(out, envs, ran, seeds)
+    for method in LOGGED:
+        if method in ran:
+            logged_scalars(out, envs, seeds, method)
     print(f"wrote {out}/curves.png, curves.csv, table.csv, table.md")
 
 

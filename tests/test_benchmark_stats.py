@@ -17,14 +17,25 @@ from _stats import (  # noqa: E402
 
 
 def test_bootstrap_interval_covers_mean_at_the_stated_rate():
-    """95 % bootstrap intervals of the mean of 10 N(0, 1) draws cover 0 in 88-99 % of 400
-    repetitions (the percentile bootstrap under-covers a little at n = 10: ~92 %)."""
+    """95 % bootstrap intervals of the mean of 10 N(0, 1) draws cover 0 in 85-97 % of 400
+    repetitions. The percentile bootstrap under-covers at n = 10 (rliable's: 87.5 % and
+    90.8 % measured on two data seeds; the binomial SE at 400 repetitions is 1.6 %); an
+    interval of the wrong width (68 %, or the SE) covers <= 70 %."""
     rng = np.random.default_rng(0)
     covered = 0
     for i in range(400):
         _, lo, hi = bootstrap_ci(rng.standard_normal((10, 1)), num_resamples=500, seed=i)
         covered += bool(lo[0] <= 0 <= hi[0])
-    assert 0.88 <= covered / 400 <= 0.99
+    assert 0.85 <= covered / 400 <= 0.97
+
+
+def test_intervals_are_reproducible_and_leave_numpys_rng_alone():
+    x = np.random.default_rng(0).standard_normal((10, 3))
+    state = np.random.get_state()[1].copy()  # noqa: NPY002 (what rliable draws from)
+    a, b = bootstrap_ci(x, seed=3), bootstrap_ci(x, seed=3)
+    assert all(np.array_equal(u, v) for u, v in zip(a, b, strict=True))
+    assert not np.array_equal(a[1], bootstrap_ci(x, seed=4)[1])  # the seed is used
+    assert np.array_equal(np.random.get_state()[1], state)  # noqa: NPY002
 
 
 def test_bootstrap_shapes_single_seed_and_bad_input():
@@ -68,3 +79,18 @@ def test_probability_of_improvement():
     p, lo, hi = probability_of_improvement_ci([1.0, 3.0], [0.0, 2.0])
     assert p == 0.75 and 0 <= lo <= p <= hi <= 1
     assert probability_of_improvement_ci([1.0, 1.0], [1.0, 1.0])[0] == 0.5  # ties: a half
+
+
+def test_logged_scalars_collects_each_seeds_csv_log(tmp_path):
+    import control
+
+    for seed, weights in ((0, (0.9, 0.8)), (1, (0.7, 0.6))):
+        logs = tmp_path / "runs" / "pendulum" / "gmve_steve" / f"seed{seed}" / "logs" / "x"
+        (logs / "gmve").mkdir(parents=True)
+        (logs / "gmve" / "weight_h0.csv").write_text(f"100,{weights[0]}\n200,{weights[1]}\n")
+        (logs / "gmve" / "weight_h1.csv").write_text(f"100,{1 - weights[0]}\n")
+    rows = control.logged_scalars(tmp_path, ["pendulum"], [0, 1], "gmve_steve")
+    got = {(r["seed"], r["frames"], r["metric"]): r["value"] for r in rows}
+    assert got[(1, 200, "weight_h0")] == 0.6 and got[(0, 100, "weight_h1")] == pytest.approx(0.1)
+    assert len(rows) == 6
+    assert (tmp_path / "steve_weights.csv").is_file() and (tmp_path / "steve_weights.png").is_file()
