@@ -77,7 +77,9 @@ METHODS = {
         ["gamma_model=simulator", "gmve.num_samples=8", "gmve.warmup_updates=0"],
     ),
 }
-# env -> frames budget, return threshold for "steps to threshold", overrides for all methods.
+# env -> frames budget, threshold for "steps to threshold" (on the evaluation return, or with
+# goal=True on the fraction of evaluation episodes that reach the goal: MountainCar's
+# shaped return Σx says little), overrides for all methods.
 # Pendulum runs the recipe's defaults. The 4,000-frame budgets (3,000 updates) shorten the
 # γ-model's schedule so that γ-MVE is on for the last 2,000 updates: γ burn-in 500, ramp 500,
 # TD(0) warm-up 1,000 (recipe defaults: 1,000 / 1,000 / 2,000). The γ-model settings are
@@ -89,7 +91,7 @@ SHORT = [
 ]
 ENVS = {
     "pendulum": dict(frames=6000, threshold=-400.0, overrides=[]),
-    "mountaincar": dict(frames=4000, threshold=0.0, overrides=SHORT),
+    "mountaincar": dict(frames=4000, threshold=0.5, goal=True, overrides=SHORT),
     "acrobot": dict(frames=4000, threshold=0.0, overrides=SHORT),
     "reacher": dict(frames=4000, threshold=-10.0, overrides=[*SHORT, "gmve.reward=learned"]),
 }
@@ -152,10 +154,10 @@ def run_one(env: str, method: str, seed: int, frames: int, run_dir: str, smoke: 
         history = torch.load(summary["checkpoint"], weights_only=False)["history"]
         with open(run_dir / "curve.csv", "w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(["frames", "eval_return"])
+            w.writerow(["frames", "eval_return", "eval_terminated"])
             for h in history:
                 if "eval/return" in h:
-                    w.writerow([h["frames"], h["eval/return"]])
+                    w.writerow([h["frames"], h["eval/return"], h.get("eval/terminated", "")])
         summary.update(env=env, method=method, seed=seed, overrides=overrides)
         _write_atomic(run_dir / "summary.json", json.dumps(summary, indent=1))
     return summary
@@ -168,9 +170,12 @@ def _write_atomic(path: Path, text: str) -> None:
 
 
 def read_curve(run_dir: Path):
+    """``(frames, eval returns, fractions of eval episodes terminated)`` of one run; the last
+    is NaN for runs from before it was recorded."""
     with open(run_dir / "curve.csv") as f:
         rows = list(csv.DictReader(f))
-    return [int(r["frames"]) for r in rows], [float(r["eval_return"]) for r in rows]
+    goal = [float(r["eval_terminated"]) if r.get("eval_terminated") else np.nan for r in rows]
+    return [int(r["frames"]) for r in rows], [float(r["eval_return"]) for r in rows], goal
 
 
 def _fmt(mean, lo, hi, digits=0):
@@ -195,34 +200,37 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
     rows, table = [], []
     fig, axes = plt.subplots(1, len(envs), figsize=(4.5 * len(envs), 3.6), squeeze=False)
     for ax, env in zip(axes[0], envs, strict=True):
-        threshold = ENVS[env]["threshold"]
+        threshold, on_goal = ENVS[env]["threshold"], ENVS[env].get("goal", False)
         found = {}
         for method in methods:
-            curves, frames = [], None
+            curves, goals, frames = [], [], None
             for seed in seeds:
                 run_dir = out / "runs" / env / method / f"seed{seed}"
                 if not (run_dir / "summary.json").exists():
                     continue
-                f, r = read_curve(run_dir)
+                f, r, g = read_curve(run_dir)
                 frames = f if frames is None else frames
                 if f != frames:
                     raise RuntimeError(f"{run_dir}: evaluation frames {f} differ from {frames}")
                 curves.append(r)
+                goals.append(g)
                 rows += [
-                    dict(env=env, method=method, seed=seed, frames=a, eval_return=b)
-                    for a, b in zip(f, r, strict=True)
+                    dict(env=env, method=method, seed=seed, frames=a, eval_return=b, goal=c)
+                    for a, b, c in zip(f, r, g, strict=True)
                 ]
             if curves:
-                found[method] = (frames, np.array(curves))
+                found[method] = (frames, np.array(curves), np.array(goals))
         base = found.get(baseline)
-        for method, (frames, curves) in found.items():
+        for method, (frames, curves, goals) in found.items():
             mean, lo, hi = bootstrap_ci(curves)
             ax.plot(frames, mean, label=f"{method} ({len(curves)} seeds)")
             ax.fill_between(frames, lo, hi, alpha=0.2)
             final = bootstrap_ci(curves[:, -1])
             aucs = area_under_curve(frames, curves)
             auc, iqm = bootstrap_ci(aucs), iqm_ci(aucs)
-            steps = steps_to_threshold(frames, curves, threshold)
+            measured = goals if on_goal else curves
+            # runs from before the goal was recorded: NaN, never counted as reaching it
+            steps = steps_to_threshold(frames, np.nan_to_num(measured, nan=-np.inf), threshold)
             reached = np.isfinite(steps)
             # seeds that never reach it count as the budget (a censored, optimistic number)
             censored = np.where(reached, steps, frames[-1])
@@ -256,6 +264,7 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
                     auc_lo=float(auc[1]),
                     auc_hi=float(auc[2]),
                     threshold=threshold,
+                    threshold_on="goal fraction" if on_goal else "return",
                     reached=f"{int(reached.sum())}/{len(curves)}",
                     steps=float(st[0]),
                     steps_lo=float(st[1]),
@@ -267,7 +276,8 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
                     **{k: float(v) for k, v in vs.items()},
                 )
             )
-        ax.axhline(threshold, color="grey", lw=0.8, ls=":")
+        if not on_goal:
+            ax.axhline(threshold, color="grey", lw=0.8, ls=":")
         ax.set_title(env)
         ax.set_xlabel("environment steps")
         ax.set_ylabel("deterministic eval return")
@@ -295,6 +305,7 @@ def table_markdown(table: list[dict]) -> str:
     ]
     for t in table:
         steps = _fmt(t["steps"], t["steps_lo"], t["steps_hi"])
+        what = "goal reached in a fraction" if t["threshold_on"] != "return" else "return"
         if np.isnan(t["p_improve"]):
             p_improve = frac = "–"
         else:
@@ -309,7 +320,7 @@ def table_markdown(table: list[dict]) -> str:
             f"{_fmt(t['final'], t['final_lo'], t['final_hi'])} | "
             f"{_fmt(t['auc'], t['auc_lo'], t['auc_hi'])} | "
             f"{_fmt(t['auc_iqm'], t['auc_iqm_lo'], t['auc_iqm_hi'])} | "
-            f"{steps} (≥ {t['threshold']:g}: {t['reached']}) | {p_improve} | {frac} |"
+            f"{steps} ({what} ≥ {t['threshold']:g}: {t['reached']}) | {p_improve} | {frac} |"
         )
     return "\n".join(lines) + "\n"
 

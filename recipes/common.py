@@ -580,14 +580,16 @@ def make_collector(cfg, make_env_fn, actor, total_frames, init_random_frames, de
 
 
 @torch.no_grad()
-def evaluate(env, actor, episodes: int) -> float:
-    """Mean return of deterministic episodes (mode of the policy)."""
-    returns = []
+def evaluate(env, actor, episodes: int) -> tuple[float, float]:
+    """Mean return of deterministic episodes (mode of the policy), and the fraction of them
+    that ended by termination rather than the time limit (MountainCar: reaching the goal)."""
+    returns, terminated = [], []
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(episodes):
             td = env.rollout(10_000, actor, break_when_any_done=True)
             returns.append(float(td["next", "reward"].sum()))
-    return float(np.mean(returns))
+            terminated.append(bool(td["next", "terminated"][-1].all()))
+    return float(np.mean(returns)), float(np.mean(terminated))
 
 
 def make_logger(cfg, run_dir: Path, state=None):
@@ -746,7 +748,9 @@ def _train(cfg: DictConfig, stop_after_frames: int | None) -> dict:
             collector.update_policy_weights_()
             record.update(last_metrics)
         if frames >= next_eval:
-            record["eval/return"] = evaluate(eval_env, parts.actor, cfg.logger.eval_episodes)
+            record["eval/return"], record["eval/terminated"] = evaluate(
+                eval_env, parts.actor, cfg.logger.eval_episodes
+            )
             next_eval += cfg.logger.eval_every
         record["time/fps"] = frames / max(time.perf_counter() - start, 1e-9)
         record.update({f"counters/{k}": v for k, v in parts.counters.items()})

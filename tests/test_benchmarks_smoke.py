@@ -52,7 +52,7 @@ def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypat
     for name in ("curves.csv", "curves.png", "table.csv", "table.md"):
         assert (tmp_path / name).stat().st_size > 0, name
     rows = (tmp_path / "curves.csv").read_text().splitlines()
-    assert rows[0] == "env,method,seed,frames,eval_return"
+    assert rows[0] == "env,method,seed,frames,eval_return,goal"  # today's columns, then new
     assert len(rows) == 1 + 2 * 2 * 3  # 2 methods x 2 seeds x evaluations at 100, 200, 300
     table = (tmp_path / "table.md").read_text()
     assert "| pendulum | sac | 2 |" in table and "| pendulum | gmve | 2 |" in table

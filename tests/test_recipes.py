@@ -62,6 +62,7 @@ def test_sac_gmve_smoke(tmp_path):
         "gamma_model/loss_gamma_model",
         "gamma_model/log_prob_target_samples",
         "eval/return",
+        "eval/terminated",
         "train/episode_return",
         "time/fps",
     }
@@ -292,3 +293,19 @@ def test_value_expansion_samples_respect_the_observation_space(clamp):
     x = used.sample(obs, torch.zeros(500, 1)).detach()
     torch.testing.assert_close(x[:, 0] ** 2 + x[:, 1] ** 2, torch.ones(500))
     assert float(x[:, 2].abs().max()) <= 8.0
+
+
+def test_evaluation_reports_the_fraction_of_episodes_that_reach_the_goal():
+    """MountainCar terminates at the goal: pushing with the velocity (bang-bang) gets there,
+    doing nothing never does (999 steps of r = x ≈ -0.5)."""
+    from tensordict.nn import TensorDictModule
+
+    env = make_env("mountaincar", seed=0)
+    pump = TensorDictModule(
+        lambda o: torch.sign(o[..., 1:2]) + (o[..., 1:2] == 0), ["observation"], ["action"]
+    )
+    idle = TensorDictModule(lambda o: torch.zeros_like(o[..., :1]), ["observation"], ["action"])
+    ret, goal = common.evaluate(env, pump, episodes=2)
+    assert goal == 1.0 and ret > -200
+    ret, goal = common.evaluate(env, idle, episodes=1)
+    assert goal == 0.0 and ret < -400
