@@ -1,0 +1,106 @@
+"""The prediction benchmark's figures: samples over ground truth, the value map, metrics
+against γ."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+BENCH = Path(__file__).resolve().parent
+ROOT = BENCH.parent
+
+
+def _angles(o, i, j):
+    return np.arctan2(o[..., j], o[..., i])
+
+
+# env -> (observation -> two plotting coordinates, their names)
+PLOT_COORDS = {
+    "pendulum": (lambda o: np.stack([_angles(o, 0, 1), o[..., 2]], -1), ("θ", "dθ/dt")),
+    "acrobot": (lambda o: np.stack([_angles(o, 0, 1), _angles(o, 2, 3)], -1), ("θ0", "θ1")),
+}
+
+
+# ----------------------------------------------------------------------------------- plots
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_samples(env, cells, models, gammas, path):
+    plt = _plt()
+    coords, names = PLOT_COORDS[env]
+    fig, axes = plt.subplots(
+        len(models), len(gammas), figsize=(3 * len(gammas), 2.8 * len(models)), squeeze=False
+    )
+    colors = ["tab:blue", "tab:orange", "tab:green"]
+    for j, gamma in enumerate(gammas):
+        cell = cells[(env, gamma)]
+        for i, name in enumerate(models):
+            ax = axes[i][j]
+            for k in range(len(cell["truth"])):
+                t, m = coords(cell["truth"][k]), coords(cell["samples"][name][k])
+                ax.scatter(*t.T, s=3, c="lightgrey", label="ground truth" if k == 0 else None)
+                ax.scatter(*m.T, s=3, c=colors[k % 3], alpha=0.4)
+                ax.scatter(
+                    *coords(cell["obs"][k]).T, marker="*", s=120, c=colors[k % 3], edgecolors="k"
+                )
+            ax.set_title(f"{name}, γ={gamma}", fontsize=9)
+            ax.set_xlabel(names[0])
+            ax.set_ylabel(names[1])
+    axes[0][0].legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"{env}: γ-model samples (colour), Monte Carlo (grey), ★ start", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_value_map(th, thd, maps, gamma, path):
+    plt = _plt()
+    fig, axes = plt.subplots(
+        1, len(maps), figsize=(3.2 * len(maps) + 1, 3.4), squeeze=False, layout="constrained"
+    )
+    truth = maps["Monte Carlo"]  # one colour scale, the true one: model errors saturate
+    for ax, (name, m) in zip(axes[0], maps.items(), strict=True):
+        im = ax.pcolormesh(th, thd, m, vmin=truth.min(), vmax=truth.max(), shading="auto")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("θ")
+    axes[0][0].set_ylabel("dθ/dt")
+    fig.colorbar(im, ax=axes[0].tolist())
+    fig.suptitle(f"Pendulum Q(s, a~π(s)), γ = {gamma} (colour scale of the Monte-Carlo map)")
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_metrics(summary, envs, models, path):
+    plt = _plt()
+    metrics = [
+        ("emd", "EMD"),
+        ("nll", "NLL"),
+        ("value_mse", "value MSE"),
+        ("value_rel", "value MSE / Var(V) over starts"),
+    ]
+    fig, axes = plt.subplots(len(envs), len(metrics), figsize=(14, 3 * len(envs)), squeeze=False)
+    for i, env in enumerate(envs):
+        for j, (key, label) in enumerate(metrics):
+            ax = axes[i][j]
+            for name in models:
+                pts = sorted(
+                    (s["gamma"], s[key]) for s in summary if s["env"] == env and s["model"] == name
+                )
+                if pts and np.isfinite([p[1] for p in pts]).any():
+                    ax.plot(*zip(*pts, strict=True), "o-", label=name)
+            ax.set_xlabel("γ")
+            ax.set_title(f"{env}: {label}", fontsize=9)
+            if key.startswith("value"):
+                ax.set_yscale("log")
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

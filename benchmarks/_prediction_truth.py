@@ -1,0 +1,134 @@
+"""The prediction benchmark's ground truth: the SAC policy (trained once, cached), and
+Monte-Carlo samples of μ(·|s, a; γ) from the simulator, cached on disk by env, policy, γ."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torchrl.envs import ExplorationType, set_exploration_type
+
+from torchrl_gamma.envs import ENVIRONMENTS, make_env, make_gym_env
+from torchrl_gamma.validation import monte_carlo_occupancy
+
+BENCH = Path(__file__).resolve().parent
+ROOT = BENCH.parent
+
+
+# ------------------------------------------------------------------------------ policy
+def policy_config(env: str, frames: int, run_dir: Path, smoke: bool):
+    from hydra import compose, initialize_config_dir
+
+    overrides = [
+        f"env={env}",
+        f"collector.total_frames={frames}",
+        "logger.backend=csv",
+        f"logger.eval_every={max(frames // 4, 1)}",
+        f"run_dir={run_dir}",
+    ]
+    if smoke:
+        overrides += [
+            "collector.init_random_frames=100",
+            "collector.frames_per_batch=50",
+            "replay_buffer.batch_size=32",
+            "network.hidden_sizes=[32,32]",
+            "logger.eval_episodes=1",
+        ]
+    with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
+        return compose("sac", overrides=overrides)
+
+
+def load_policy(env: str, policy_dir: Path, frames: int, smoke: bool):
+    """The SAC recipe's actor and replay buffer from ``policy_dir`` (trained there if absent).
+
+    Returns ``(actor, transitions TensorDict, policy id)``; the id hashes the actor's weights
+    and keys the ground-truth cache.
+    """
+    sys.path.insert(0, str(ROOT / "recipes"))
+    import common
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    ckpt = policy_dir / "checkpoints" / "last.pt"
+    cfg = policy_config(env, frames, policy_dir, smoke)
+    if not ckpt.exists():
+        print(f"training a SAC policy for {env} ({frames} frames) into {policy_dir}", flush=True)
+        os.environ.setdefault("TQDM_DISABLE", "1")
+        common.train(cfg)
+    state = torch.load(ckpt, weights_only=False)
+    saved = state["fingerprint"]
+    cfg.network = saved["network"]  # build the networks the checkpoint holds
+    parts = common.build_parts(cfg, make_env(env), torch.device("cpu"))
+    parts.sac_loss.load_state_dict(state["sac_loss"])
+    rb = ReplayBuffer(storage=LazyTensorStorage(saved["replay_buffer"]["size"]))
+    rb.load_state_dict(state["replay_buffer"])
+    data = rb[: len(rb)]
+    digest = hashlib.sha1()
+    for p in parts.actor.parameters():
+        digest.update(p.detach().numpy().tobytes())
+    return parts.actor, data, digest.hexdigest()[:10]
+
+
+def numpy_policy(actor):
+    """Batched numpy policy (stochastic: the policy the γ-models are trained for)."""
+
+    @torch.no_grad()
+    def policy(obs):
+        td = TensorDict(
+            observation=torch.as_tensor(obs, dtype=torch.float32), batch_size=[len(obs)]
+        )
+        with set_exploration_type(ExplorationType.RANDOM):
+            return actor(td)["action"].numpy()
+
+    return policy
+
+
+@torch.no_grad()
+def sample_actions(actor, obs: torch.Tensor) -> torch.Tensor:
+    td = TensorDict(observation=obs, batch_size=obs.shape[:-1])
+    with set_exploration_type(ExplorationType.RANDOM):
+        return actor(td)["action"]
+
+
+@torch.no_grad()
+def reward_pi(reward, actor, obs: torch.Tensor) -> torch.Tensor:
+    """r_π(x) = r(x, a), a ~ π(x) (one action per state)."""
+    td = TensorDict(observation=obs, action=sample_actions(actor, obs), batch_size=obs.shape[:-1])
+    return reward(td)["reward"].reshape(obs.shape[:-1])
+
+
+# --------------------------------------------------------------------------- ground truth
+def _save_atomic(path: Path, array) -> None:
+    """``np.save`` through a temporary file: concurrent runs never read a half-written cache."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npy")
+    np.save(tmp, array)
+    os.replace(tmp, path)
+
+
+def ground_truth(env, actor, policy_id, obs, act, gamma, num_samples, cache: Path, seed=0):
+    """Monte-Carlo samples ``[K, N, obs_dim]`` of μ(·|s, a; γ), cached by env/policy/γ/starts."""
+    starts = hashlib.sha1(obs.numpy().tobytes() + act.numpy().tobytes()).hexdigest()[:8]
+    path = cache / f"{env}_{policy_id}_{starts}_g{gamma}_N{num_samples}_s{seed}.npy"
+    if path.exists():
+        return np.load(path)
+    to_state = ENVIRONMENTS[env].state_from_observation
+    t0 = time.perf_counter()
+    torch.manual_seed(seed)
+    samples = monte_carlo_occupancy(
+        lambda: make_gym_env(env),
+        numpy_policy(actor),
+        to_state(obs.double().numpy()),
+        act.numpy(),
+        gamma,
+        num_samples,
+        seed=seed,
+    )
+    _save_atomic(path, samples)
+    print(f"  ground truth {env} γ={gamma}: {time.perf_counter() - t0:.0f} s", flush=True)
+    return samples
