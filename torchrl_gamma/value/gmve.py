@@ -15,11 +15,7 @@ from torchrl.objectives.value import TD0Estimator
 
 from torchrl_gamma._checks import check_discounts, check_nonneg_int, check_positive_int
 from torchrl_gamma.functional.gmve import CONVENTIONS, gamma_mve_value
-from torchrl_gamma.functional.horizon_weights import (
-    HORIZON_WEIGHTINGS,
-    combine_horizons,
-    inverse_variance_weights,
-)
+from torchrl_gamma.functional.horizon_weights import HORIZON_WEIGHTINGS, inverse_variance_weights
 from torchrl_gamma.modules.base import GammaModelModule
 from torchrl_gamma.modules.rollout import gamma_rollout
 from torchrl_gamma.value.sac import SACPolicy, SACSoftValue
@@ -372,7 +368,11 @@ class GammaMVEEstimator(TD0Estimator):
         return -coef * log_prob
 
     def _call(self, net, td: TensorDictBase) -> torch.Tensor:
-        out = net(td)
+        return self._first_out(net, net(td), td)
+
+    @staticmethod
+    def _first_out(net, out: TensorDictBase, td: TensorDictBase) -> torch.Tensor:
+        """``net``'s first output in ``out``, ``[*T]`` (a trailing singleton dim dropped)."""
         value = out.get(net.out_keys[0])
         return value.squeeze(-1) if value.shape[-1:] == (1,) and value.ndim > td.ndim else value
 
@@ -404,9 +404,7 @@ class GammaMVEEstimator(TD0Estimator):
             else nullcontext()
         ):
             out = self.value_network(td)
-        value = out.get(self.value_network.out_keys[0])
-        if value.shape[-1:] == (1,) and value.ndim > td.ndim:
-            value = value.squeeze(-1)
+        value = self._first_out(self.value_network, out, td)
         if not ensemble:
             return value
         members = out.get(self.tensor_keys.value_ensemble, None)
@@ -502,16 +500,16 @@ class GammaMVEEstimator(TD0Estimator):
         candidates = per_sample[:, 0].mean(1)
         spread = per_sample[:, 0] if members is None else per_sample[:, 1:].flatten(1, 2)
         variances = spread.var(1) if spread.shape[1] > 1 else torch.zeros_like(candidates)
-        if self.horizon_weighting == "none":
+        if self.horizon_weighting == "inverse_variance":  # the weights once, per transition
+            per_transition = inverse_variance_weights(variances, 0)
+            combined = (per_transition * candidates).sum(0)  # = combine_horizons(...)
+            weights = per_transition.flatten(1).mean(1)
+        elif self.horizon_weighting == "mean":
+            combined = candidates.mean(0)
+            weights = torch.full((horizon + 1,), 1 / (horizon + 1), dtype=candidates.dtype)
+        else:
             combined = candidates[-1]
             weights = torch.zeros(horizon + 1, dtype=candidates.dtype, device=candidates.device)
             weights[-1] = 1
-        else:
-            combined = combine_horizons(candidates, self.horizon_weighting, variances)
-            weights = (
-                inverse_variance_weights(variances, 0).flatten(1).mean(1)
-                if self.horizon_weighting == "inverse_variance"
-                else torch.full((horizon + 1,), 1 / (horizon + 1), dtype=candidates.dtype)
-            )
         self.last_horizon_weights = weights.detach()
         return candidates, variances, combined
