@@ -81,8 +81,8 @@ from torchrl_gamma.envs import reward_module_for  # noqa: E402
 # ---------------------------------------------------------------------------------- cells
 def cell_inputs(env, gamma, args) -> dict:
     """What every model of one (env, γ) cell is evaluated on: the policy and its buffer, the
-    start pairs and their Monte-Carlo ground truth (computed here once, then cached), and —
-    for Pendulum at the largest γ — the value map's Monte-Carlo returns (cached too)."""
+    start pairs and their Monte-Carlo ground truth (simulated on the first call, then read
+    from the cache; :func:`prepare_cell` makes that first call, and the value map's)."""
     torch.set_num_threads(1)
     actor, data, policy_id = load_policy(env, policy_dir(args, env), args.policy_frames, args.smoke)
     g = torch.Generator().manual_seed(args.seed)
