@@ -155,6 +155,8 @@ def summarise(rows):
                 value_rel=_ratio(value_mse, np.var([r["value_mc"] for r in rs])),
                 train_steps=rs[0]["train_steps"],
                 train_seconds=rs[0]["train_seconds"],
+                # updates done (> train_steps, the best validation step, when it converged)
+                stop_steps=rs[0].get("stop_steps", rs[0]["train_steps"]),
             )
         )
     return out

@@ -3,12 +3,12 @@ generative TD on a fixed policy's replay buffer."""
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+from _convergence import Plateau, train_to_convergence
 
 from torchrl_gamma import (
     DiscountSchedule,
@@ -41,8 +41,12 @@ def _flow(o, a, hidden):
     return FlowGammaModel(o, a, num_layers=4, num_bins=16, hidden_sizes=hidden, delta=True)
 
 
-def _flow_matching(o, a, hidden):
-    return FlowMatchingGammaModel(o, a, hidden_sizes=hidden, num_steps=8, delta=True)
+# the flow-matching knobs the benchmark exposes (--fm-steps, --fm-method, --fm-frequencies)
+FM_DEFAULTS = dict(num_steps=8, method="midpoint", num_frequencies=4)
+
+
+def _flow_matching(o, a, hidden, **options):
+    return FlowMatchingGammaModel(o, a, hidden_sizes=hidden, delta=True, **options)
 
 
 def _gan(o, a, hidden):
@@ -68,16 +72,44 @@ MODELS: dict[str, ModelSpec] = {
 
 
 # ------------------------------------------------------------------------------ training
-def train_gamma_model(
-    spec: ModelSpec, obs_dim, act_dim, data, actor, gamma, steps, hidden, seed, tau
-):
-    """Generative TD on ``data`` for ``steps`` updates (γ ramped from 0.5 over the first half,
-    target network moved by Polyak averaging at rate ``tau``).
+def is_flow_matching(spec: ModelSpec) -> bool:
+    return spec.build is _flow_matching
 
-    Returns ``(model, seconds)``.
+
+def train_gamma_model(
+    spec: ModelSpec,
+    obs_dim,
+    act_dim,
+    data,
+    actor,
+    gamma,
+    steps,
+    hidden,
+    seed,
+    tau,
+    *,
+    fm_options: dict | None = None,
+    curriculum_steps: int | None = None,
+    tau_end: float | None = None,
+    evaluate: Callable | None = None,
+    eval_every: int = 500,
+    rule: Plateau | None = None,
+    monitor: str = "emd",
+):
+    """Generative TD on ``data``: at most ``steps`` updates, target network moved by Polyak
+    averaging at rate ``tau`` (geometric to ``tau_end`` over ``steps`` when given), γ held at
+    min(0.5, γ) for ``curriculum_steps`` updates then ramped linearly to γ over as many
+    (default ``steps // 4`` each: γ reached at half the budget).
+
+    With ``evaluate`` (model -> validation metrics) the model is evaluated every
+    ``eval_every`` updates and ``rule`` (a :class:`~_convergence.Plateau` on ``monitor``,
+    counted only once γ is reached) stops it and restores the best validation state.
+
+    Returns ``(model, curve, info)`` (see :func:`~_convergence.train_to_convergence`).
     """
     torch.manual_seed(seed)
-    model = spec.build(obs_dim, act_dim, hidden)
+    options = {**FM_DEFAULTS, **(fm_options or {})} if is_flow_matching(spec) else {}
+    model = spec.build(obs_dim, act_dim, hidden, **options)
     if hasattr(model, "fit_normalization"):
         model.fit_normalization(data["observation"])
     loss = GammaModelLoss(
@@ -88,14 +120,28 @@ def train_gamma_model(
         num_samples=spec.num_samples,
     )
     loss.target_gamma_model_params.data.update_(loss.gamma_model_params.data)
-    start = min(0.5, gamma)
+    ramp = steps // 4 if curriculum_steps is None else curriculum_steps
     schedule = DiscountSchedule(
-        loss, start=start, end=gamma, burn_in_steps=steps // 4, ramp_steps=steps // 4
+        loss, start=min(0.5, gamma), end=gamma, burn_in_steps=ramp, ramp_steps=ramp
     )
     trainer = GammaModelTrainer(loss, lr=spec.lr, betas=spec.betas, tau=tau, schedule=schedule)
+    if rule is not None:  # the stopping rule counts from the first evaluation at the final γ
+        rule.start = -(-2 * ramp // eval_every) - 1
     g = torch.Generator().manual_seed(seed)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        idx = torch.randint(len(data), (spec.batch_size,), generator=g)
-        trainer.step(data[idx])
-    return model, time.perf_counter() - t0
+
+    def batch():
+        return data[torch.randint(len(data), (spec.batch_size,), generator=g)]
+
+    curve, info = train_to_convergence(
+        model,
+        trainer,
+        batch,
+        evaluate,
+        max_steps=steps,
+        eval_every=eval_every,
+        rule=rule,
+        monitor=monitor,
+        tau=tau,
+        tau_end=tau_end,
+    )
+    return model, curve, info

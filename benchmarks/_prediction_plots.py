@@ -19,6 +19,7 @@ def _angles(o, i, j):
 PLOT_COORDS = {
     "pendulum": (lambda o: np.stack([_angles(o, 0, 1), o[..., 2]], -1), ("θ", "dθ/dt")),
     "acrobot": (lambda o: np.stack([_angles(o, 0, 1), _angles(o, 2, 3)], -1), ("θ0", "θ1")),
+    "reacher": (lambda o: o[..., 8:10], ("fingertip − target x", "y")),
 }
 
 
@@ -101,6 +102,35 @@ def plot_metrics(summary, envs, models, path):
                 ax.set_yscale("log")
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_convergence(curve, path):
+    """Validation EMD and relative value MSE against updates and training seconds, one
+    panel column per (env, γ), one line per model (``curves.csv`` of ``--converge``)."""
+    plt = _plt()
+    cells = list(dict.fromkeys((p["env"], p["gamma"]) for p in curve))
+    models = list(dict.fromkeys(p["model"] for p in curve))
+    rows = [("emd", "step"), ("value_rel", "step"), ("emd", "seconds"), ("value_rel", "seconds")]
+    fig, axes = plt.subplots(
+        len(rows), len(cells), figsize=(3.4 * len(cells), 2.5 * len(rows)), squeeze=False
+    )
+    for j, (env, gamma) in enumerate(cells):
+        for name in models:
+            pts = [p for p in curve if (p["env"], p["gamma"], p["model"]) == (env, gamma, name)]
+            for i, (metric, x) in enumerate(rows):
+                axes[i][j].plot([p[x] for p in pts], [p[metric] for p in pts], label=name)
+        for i, (metric, x) in enumerate(rows):
+            ax = axes[i][j]
+            ax.set_yscale("log")
+            ax.set_xlabel("updates" if x == "step" else "training seconds")
+            ax.set_ylabel("validation " + ("EMD" if metric == "emd" else "value MSE (rel.)"))
+            if metric == "value_rel":
+                ax.axhline(1.0, color="grey", lw=0.8, ls="--")  # one constant for all starts
+        axes[0][j].set_title(f"{env}, γ={gamma}", fontsize=9)
+    axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -14,7 +14,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from torchrl_gamma.envs import ENVIRONMENTS, make_env, make_gym_env
+from torchrl_gamma import AnalyticReward
+from torchrl_gamma.envs import ENVIRONMENTS, make_env, make_gym_env, reward_module_for
 from torchrl_gamma.validation import monte_carlo_occupancy
 
 BENCH = Path(__file__).resolve().parent
@@ -100,6 +101,17 @@ def reward_pi(reward, actor, obs: torch.Tensor) -> torch.Tensor:
     """r_π(x) = r(x, a), a ~ π(x) (one action per state)."""
     td = TensorDict(observation=obs, action=sample_actions(actor, obs), batch_size=obs.shape[:-1])
     return reward(td)["reward"].reshape(obs.shape[:-1])
+
+
+def prediction_reward(env: str):
+    """The reward of the value metric: the env's analytic reward, or for Reacher its own
+    formula r(x, a) = −‖fingertip − target‖(x) − 0.1 ‖a‖², read as a reward of the departure
+    state x (Reacher-v5 pays it on the state arrived at; the metric needs a reward of the
+    state γ-models predict, and any such reward measures value prediction alike — this one is
+    for the benchmark, not for control, where Reacher uses the learned reward)."""
+    if env == "reacher":
+        return AnalyticReward(lambda o, a: -o[..., 8:10].norm(dim=-1) - 0.1 * a.pow(2).sum(-1))
+    return reward_module_for(env)
 
 
 # --------------------------------------------------------------------------- ground truth

@@ -66,6 +66,10 @@ METHODS = {
         "sac_gmve",
         ["gmve.horizon_weighting=inverse_variance", "gmve.num_samples=4", "gmve.warmup_updates=0"],
     ),
+    # the control for STEVE: TD(0) with V(s') averaged over the same 4 next actions, no model
+    "gmve_td0_m4": ("sac_gmve", ["gmve.horizon_weighting=[1.0,0.0]", "gmve.num_samples=4"]),
+    # MVE's mean over horizons (Feinberg et al. 2018): at H = 1, ½ TD(0) + ½ γ-MVE, same a'
+    "gmve_mean": ("sac_gmve", ["gmve.horizon_weighting=mean"]),
     # gmve, plus the learned-vs-oracle target diagnostic on logged steps (same training)
     "gmve_diag": ("sac_gmve", ["gmve.oracle_diagnostic=true"]),
     # the oracle γ-model (exact samples by simulation under the live actor; issue 13)

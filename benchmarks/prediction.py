@@ -53,6 +53,7 @@ import csv
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 os.environ.setdefault("RL_WARNINGS", "False")  # target updates are GammaModelTrainer's
@@ -63,6 +64,7 @@ import torch  # noqa: E402
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
 sys.path.insert(0, str(BENCH))
+from _convergence import Plateau  # noqa: E402
 from _prediction_metrics import (  # noqa: E402
     evaluate_gamma_model,
     merge_rows,
@@ -70,26 +72,37 @@ from _prediction_metrics import (  # noqa: E402
     summary_markdown,
     value_map,
 )
-from _prediction_models import MODELS, train_gamma_model  # noqa: E402
-from _prediction_plots import PLOT_COORDS, plot_metrics, plot_samples, plot_value_map  # noqa: E402
-from _prediction_truth import ground_truth, load_policy  # noqa: E402
+from _prediction_models import MODELS, is_flow_matching, train_gamma_model  # noqa: E402
+from _prediction_plots import (  # noqa: E402
+    PLOT_COORDS,
+    plot_convergence,
+    plot_metrics,
+    plot_samples,
+    plot_value_map,
+)
+from _prediction_truth import ground_truth, load_policy, prediction_reward  # noqa: E402
 from _runner import add_runner_arguments, ray_session, run_tasks  # noqa: E402
-
-from torchrl_gamma.envs import reward_module_for  # noqa: E402
 
 
 # ---------------------------------------------------------------------------------- cells
 def cell_inputs(env, gamma, args) -> dict:
     """What every model of one (env, γ) cell is evaluated on: the policy and its buffer, the
     start pairs and their Monte-Carlo ground truth (simulated on the first call, then read
-    from the cache; :func:`prepare_cell` makes that first call, and the value map's)."""
+    from the cache; :func:`prepare_cell` makes that first call, and the value map's), and
+    with ``--converge`` the validation starts (disjoint from the reported ones) and theirs."""
     torch.set_num_threads(1)
     actor, data, policy_id = load_policy(env, policy_dir(args, env), args.policy_frames, args.smoke)
     g = torch.Generator().manual_seed(args.seed)
-    idx = torch.randperm(len(data), generator=g)[: args.starts]
-    obs, act = data["observation"][idx], data["action"][idx]
-    truth = ground_truth(env, actor, policy_id, obs, act, gamma, args.samples, Path(args.cache))
-    return dict(actor=actor, data=data, obs=obs, act=act, truth=truth)
+    idx = torch.randperm(len(data), generator=g)
+    out = dict(actor=actor, data=data)
+    splits = [("", idx[: args.starts])]
+    if args.converge:
+        splits.append(("val_", idx[args.starts : args.starts + args.val_starts]))
+    for prefix, rows in splits:
+        obs, act = data["observation"][rows], data["action"][rows]
+        truth = ground_truth(env, actor, policy_id, obs, act, gamma, args.samples, Path(args.cache))
+        out.update({f"{prefix}obs": obs, f"{prefix}act": act, f"{prefix}truth": truth})
+    return out
 
 
 def has_value_map(env, gamma, args) -> bool:
@@ -101,7 +114,7 @@ def prepare_cell(env, gamma, args) -> None:
     model tasks read them — so that they are simulated once, not once per model."""
     inputs = cell_inputs(env, gamma, args)
     if has_value_map(env, gamma, args):
-        reward = reward_module_for(env)
+        reward = prediction_reward(env)
         value_map(env, [], inputs["actor"], reward, gamma, *_map_args(args))
 
 
@@ -109,36 +122,93 @@ def _map_args(args):
     return args.grid, args.map_samples, args.map_rollouts, Path(args.cache)
 
 
+def validation_metrics(inputs, reward, gamma, seed) -> Callable:
+    """``model -> {emd, value_mse, value_rel}`` on the cell's validation starts (the
+    convergence curve; under a forked RNG, so evaluating does not change training)."""
+    v_true = None
+
+    def evaluate(model) -> dict:
+        nonlocal v_true
+        with torch.random.fork_rng(devices=[]):
+            rows, _ = evaluate_gamma_model(
+                model, inputs["val_obs"], inputs["val_act"], inputs["val_truth"], reward,
+                inputs["actor"], gamma, seed=seed,
+            )  # fmt: skip
+        v_true = np.array([r["value_mc"] for r in rows])
+        mse = float(np.mean([(r["value_model"] - r["value_mc"]) ** 2 for r in rows]))
+        var = float(np.var(v_true))
+        return dict(
+            emd=float(np.mean([r["emd"] for r in rows])),
+            value_mse=mse,
+            value_rel=mse / var if var > 0 else float("nan"),
+        )
+
+    return evaluate
+
+
+def fm_options(args) -> dict:
+    return dict(num_steps=args.fm_steps, method=args.fm_method, num_frequencies=args.fm_frequencies)
+
+
+def model_path(args, env, gamma, name) -> Path:
+    return Path(args.out) / "models" / f"{env}_g{gamma}_{name}.pt"
+
+
 def run_model(env, gamma, name, args, loaded) -> dict:
     """A Ray task: train (or load) one γ-model at one (env, γ) and evaluate it on the cell's
-    cached ground truth; returns its per-start rows, samples and value map (Pendulum)."""
+    cached ground truth; returns its per-start rows, samples, value map (Pendulum) and, with
+    ``--converge``, its validation curve. ``--save-models`` writes the trained module."""
     inputs = cell_inputs(env, gamma, args)
     actor, data, obs, act = (inputs[k] for k in ("actor", "data", "obs", "act"))
     obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
-    reward = reward_module_for(env)
+    reward = prediction_reward(env)
+    curve, info = [], dict(steps=0, best_step=0, seconds=0.0)
     if name in loaded:
-        model, seconds, steps = torch.load(loaded[name], weights_only=False), 0.0, 0
+        model = torch.load(loaded[name], weights_only=False)
     else:
         spec = MODELS[name]
         hidden = (16,) if args.smoke else spec.hidden_sizes
-        model, seconds = train_gamma_model(
-            spec, obs_dim, act_dim, data, actor, gamma, args.steps, hidden, args.seed, args.tau
-        )
-        steps = args.steps
+        if is_flow_matching(spec) and args.fm_hidden and not args.smoke:
+            hidden = tuple(int(h) for h in args.fm_hidden.split(","))
+        converge = {}
+        if args.converge:
+            converge = dict(
+                evaluate=validation_metrics(inputs, reward, gamma, args.seed),
+                eval_every=args.eval_every,
+                rule=Plateau(patience=args.patience, min_rel=args.min_rel),
+                monitor=args.monitor,
+            )
+        model, curve, info = train_gamma_model(
+            spec, obs_dim, act_dim, data, actor, gamma, args.steps, hidden, args.seed, args.tau,
+            fm_options=fm_options(args), curriculum_steps=args.curriculum_steps,
+            tau_end=args.tau_end, **converge,
+        )  # fmt: skip
+        if args.save_models:
+            path = model_path(args, env, gamma, name)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            torch.save(model, path)
     model.eval()
     per_start, samples = evaluate_gamma_model(
         model, obs, act, inputs["truth"], reward, actor, gamma, seed=args.seed
     )
     for r in per_start:
-        r.update(env=env, gamma=gamma, model=name, train_steps=steps, train_seconds=seconds)
+        r.update(
+            env=env, gamma=gamma, model=name, train_steps=info["best_step"],
+            train_seconds=info["seconds"], stop_steps=info["steps"],
+        )  # fmt: skip
+    for point in curve:
+        point.update(env=env, gamma=gamma, model=name)
     emd = np.mean([r["emd"] for r in per_start])
     mse = np.mean([(r["value_model"] - r["value_mc"]) ** 2 for r in per_start])
     print(
         f"  {env:9s} γ={gamma:<5} {name:13s} EMD {emd:7.3f}  value MSE {mse:10.3f}  "
-        f"train {seconds:5.0f} s",
+        f"train {info['seconds']:5.0f} s, {info['steps']} updates (best {info['best_step']})",
         flush=True,
     )
-    out = dict(rows=per_start, samples=samples, truth=inputs["truth"][:3], obs=obs[:3].numpy())
+    out = dict(
+        rows=per_start, samples=samples, truth=inputs["truth"][:3], obs=obs[:3].numpy(),
+        curve=curve,
+    )  # fmt: skip
     if has_value_map(env, gamma, args):
         out["value_map"] = value_map(env, [(name, model)], actor, reward, gamma, *_map_args(args))
     return out
@@ -169,8 +239,9 @@ def policy_dir(args, env) -> Path:
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
+    fields = list(dict.fromkeys(k for r in rows for k in r))  # merged older runs lack columns
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         w.writerows(rows)
 
@@ -188,6 +259,44 @@ def main(argv=None):
         default=0.05,
         help="target network Polyak rate (the paper's 0.005 needs far more than --steps updates "
         "for the TD fixed point to propagate at γ ≥ 0.9)",
+    )
+    parser.add_argument(
+        "--tau-end",
+        type=float,
+        default=None,
+        help="anneal the target rate geometrically from --tau to this over --steps (fast early, "
+        "slow late); default: constant --tau",
+    )
+    parser.add_argument(
+        "--curriculum-steps",
+        type=int,
+        default=None,
+        help="discount curriculum: γ held at min(0.5, γ) for this many updates, then ramped to γ "
+        "over as many (default --steps // 4)",
+    )
+    conv = parser.add_argument_group("convergence (--converge: --steps is the most updates)")
+    conv.add_argument(
+        "--converge",
+        action="store_true",
+        help="evaluate every --eval-every updates on validation starts, stop when --monitor has "
+        "not improved by --min-rel for --patience evaluations (counted once γ is reached), "
+        "keep the best validation model; writes curves.csv and convergence.png",
+    )
+    conv.add_argument("--eval-every", type=int, default=500)
+    conv.add_argument("--patience", type=int, default=4)
+    conv.add_argument("--min-rel", type=float, default=0.02, help="relative improvement needed")
+    conv.add_argument("--monitor", choices=("emd", "value_rel"), default="emd")
+    conv.add_argument("--val-starts", type=int, default=8, help="validation start pairs")
+    fm = parser.add_argument_group("flow matching (fm_* models)")
+    fm.add_argument("--fm-hidden", default="", help="field MLP widths, e.g. 512,512,512")
+    fm.add_argument("--fm-steps", type=int, default=8, help="integration steps")
+    fm.add_argument("--fm-method", choices=("euler", "midpoint"), default="midpoint")
+    fm.add_argument("--fm-frequencies", type=int, default=4, help="time Fourier features")
+    parser.add_argument(
+        "--save-models",
+        action="store_true",
+        help="torch.save every trained γ-model to <out>/models/<env>_g<γ>_<model>.pt (loads "
+        "into GammaMVEEstimator, or back here with --load)",
     )
     parser.add_argument("--starts", type=int, default=8, help="start pairs (s, a)")
     parser.add_argument("--samples", type=int, default=512, help="samples per start")
@@ -216,6 +325,7 @@ def main(argv=None):
             args.models = "flow_mle,gan"
         args.steps, args.starts, args.samples, args.policy_frames = 10, 2, 32, 300
         args.grid, args.map_samples, args.map_rollouts = 3, 8, 2
+        args.val_starts, args.eval_every = 2, 4
         args.policy_dir = str(Path(args.out) / "policies" / "{env}")  # never the real cache
         args.cache = str(Path(args.out) / "ground_truth")
     envs = args.envs.split(",")
@@ -243,6 +353,10 @@ def main(argv=None):
         results = {task[:3]: out for task, out in run_tasks(run_model, tasks)}
     cells = merge_cells(jobs, results, models)
     rows = [r for c in cells.values() for r in c["rows"]]
+    curve = [p for out_ in results.values() for p in out_["curve"]]
+    if curve:
+        _write_csv(out / "curves.csv", curve)
+        plot_convergence(curve, out / "convergence.png")
     here = list(models)  # the models with samples (plots of samples show these)
     for path in args.merge:
         rows = merge_rows(rows, Path(path), set(models) | {r["model"] for r in rows})

@@ -42,7 +42,7 @@ from torchrl_gamma import (
     RewardModelLoss,
 )
 from torchrl_gamma.envs import ENVIRONMENTS, WorkerEnv, make_env, reward_module_for
-from torchrl_gamma.functional.horizon_weights import HORIZON_WEIGHTINGS
+from torchrl_gamma.functional.horizon_weights import check_horizon_weighting
 from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
 from torchrl_gamma.validation import DYNAMICS, SimulatorGammaModel
 
@@ -125,11 +125,13 @@ def validate_config(cfg: DictConfig) -> None:
                 f"gmve.switch_on_updates must be an integer >= 0 (0: switch to γ-MVE targets at "
                 f"once), got {cfg.gmve.switch_on_updates!r}"
             )
-        weighting = cfg.gmve.horizon_weighting
-        if weighting not in HORIZON_WEIGHTINGS:
+        try:
+            weighting = check_horizon_weighting(_horizon_weighting(cfg), cfg.gmve.horizon)
+        except ValueError as err:
             raise ConfigError(
-                f"gmve.horizon_weighting must be one of {HORIZON_WEIGHTINGS}, got {weighting!r}"
-            )
+                f"gmve.horizon_weighting: {err} (e.g. gmve.horizon_weighting=mean, or "
+                "gmve.horizon_weighting=[0.5,0.5] at gmve.horizon=1)"
+            ) from None
         if weighting == "inverse_variance" and cfg.gmve.num_samples < 2:
             raise ConfigError(
                 "gmve.horizon_weighting=inverse_variance estimates variances from the γ-model's "
@@ -328,6 +330,13 @@ def _attach_estimator(cfg: DictConfig, parts: Parts, gamma_model, reward) -> Non
     parts.gmve_horizon = cfg.gmve.horizon
 
 
+def _horizon_weighting(cfg: DictConfig):
+    """``gmve.horizon_weighting`` as the estimator takes it (a list from the command line's
+    ``[w0,w1]`` becomes a plain list of numbers)."""
+    weighting = cfg.gmve.horizon_weighting
+    return list(weighting) if OmegaConf.is_list(weighting) else weighting
+
+
 def _make_estimator(cfg: DictConfig, parts: Parts, gamma_model, reward) -> GammaMVEEstimator:
     return GammaMVEEstimator.from_sac_loss(
         parts.sac_loss,
@@ -338,7 +347,7 @@ def _make_estimator(cfg: DictConfig, parts: Parts, gamma_model, reward) -> Gamma
         num_samples=cfg.gmve.num_samples,
         reward_convention=cfg.gmve.reward_convention,
         gamma=cfg.optim.gamma,
-        horizon_weighting=cfg.gmve.horizon_weighting,
+        horizon_weighting=_horizon_weighting(cfg),
     )
 
 

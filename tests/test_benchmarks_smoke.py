@@ -115,12 +115,30 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     assert (out / "ground_truth").is_dir() and any((out / "ground_truth").iterdir())
     # a second run (the flow-matching model) joins the first one's numbers with --merge
     (tmp_path / "first.csv").write_text((out / "metrics.csv").read_text())
+    # ... trained to convergence with the new options, and saved (issue 15)
+    converge = ["--converge", "--save-models", "--tau-end", "0.01", "--curriculum-steps", "2"]
+    fm = ["--fm-steps", "2", "--fm-method", "euler", "--fm-frequencies", "0"]
     monkeypatch.setattr(
-        sys, "argv", [*argv, "--models", "fm_td2", "--merge", str(tmp_path / "first.csv")]
+        sys,
+        "argv",
+        [*argv, "--models", "fm_td2", *converge, *fm, "--merge", str(tmp_path / "first.csv")],
     )
     runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
     summary = list(csv.DictReader(open(out / "summary.csv")))
     assert {r["model"] for r in summary} == {"flow_mle", "gan", "gauss", "fm_td2"}
+    curve = list(csv.DictReader(open(out / "curves.csv")))
+    assert {(r["gamma"], r["model"]) for r in curve} == {("0.5", "fm_td2"), ("0.9", "fm_td2")}
+    assert [int(r["step"]) for r in curve if r["gamma"] == "0.9"] == [4, 8, 10]  # smoke: 10
+    for r in curve:  # the rate of the update before the evaluation: 0.05 → 0.01 geometric
+        expected = 0.05 * (0.01 / 0.05) ** ((int(r["step"]) - 1) / 10)
+        assert float(r["tau"]) == pytest.approx(expected)
+    assert all(float(r["emd"]) > 0 and float(r["value_rel"]) >= 0 for r in curve)
+    assert (out / "convergence.png").stat().st_size > 0
+    fm_rows = [r for r in summary if r["model"] == "fm_td2"]
+    assert all(int(float(r["stop_steps"])) == 10 for r in fm_rows)
+    saved = torch.load(out / "models" / "pendulum_g0.9_fm_td2.pt", weights_only=False)
+    assert (saved.num_steps, saved.method, saved.num_frequencies) == (2, "euler", 0)
+    _saved_model_drives_gamma_mve(saved)
     # merge-only: two runs' metrics into one summary, checked against each other
     rows = list(csv.DictReader(open(out / "metrics.csv")))
 
@@ -159,3 +177,42 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "argv", [*only[:-1], half, "--merge", fm])
     with pytest.raises(SystemExit, match="no \\(env, γ, start\\) in common"):
         runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
+
+
+def _saved_model_drives_gamma_mve(model):
+    """A γ-model saved by the prediction benchmark plugs into GammaMVEEstimator unchanged."""
+    import torch
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
+
+    from torchrl_gamma import GammaMVEEstimator, PendulumReward
+
+    est = GammaMVEEstimator(
+        gamma_model=model,
+        actor_network=TensorDictModule(lambda o: o[..., :1].tanh(), ["observation"], ["action"]),
+        value_network=TensorDictModule(
+            lambda o: -o.pow(2).sum(-1, keepdim=True), ["observation"], ["state_value"]
+        ),
+        reward_network=PendulumReward(),
+        gamma=0.99,
+        model_gamma=0.9,
+        horizon=2,
+        num_samples=3,
+    )
+    obs = torch.nn.functional.normalize(torch.randn(6, 2), dim=-1)
+    obs = torch.cat([obs, torch.randn(6, 1)], -1)
+    td = TensorDict(
+        {
+            "observation": obs,
+            "action": torch.zeros(6, 1),
+            "next": {
+                "observation": obs,
+                "reward": torch.zeros(6, 1),
+                "done": torch.zeros(6, 1, dtype=torch.bool),
+                "terminated": torch.zeros(6, 1, dtype=torch.bool),
+            },
+        },
+        [6],
+    )
+    y = est.value_estimate(td)
+    assert y.shape == (6, 1) and torch.isfinite(y).all()

@@ -96,8 +96,17 @@ def test_state_from_observation_round_trips_through_set_state(name):
 
     env = make_gym_env(name)
     obs, _ = env.reset(seed=3)
+    env.action_space.seed(0)
     for _ in range(20):
         obs, *_ = env.step(env.action_space.sample())
     state = ENVIRONMENTS[name].state_from_observation(obs)
-    env.reset(seed=4)
-    np.testing.assert_allclose(set_state(env, state), obs, atol=1e-5)
+    other = make_gym_env(name)
+    other.reset(seed=4)
+    atol = np.full_like(obs, 1e-5)
+    if name == "reacher":  # its fingertip − target entries are computed by MuJoCo before the
+        atol[8:] = 1e-2  # step's last substep (stale by one substep); set_state's are fresh
+    np.testing.assert_array_less(np.abs(set_state(other, state) - obs), atol)
+    # the whole state, not only what the observation shows: both envs move alike from there
+    for _ in range(10):
+        action = env.action_space.sample()
+        np.testing.assert_allclose(other.step(action)[0], env.step(action)[0], atol=1e-4)

@@ -187,3 +187,62 @@ def test_inverse_variance_needs_two_samples():
         _sac_estimator("inverse_variance", m=1)
     with pytest.raises(ValueError, match="horizon_weighting must be one of"):
         _sac_estimator("steve")
+
+
+# ------------------------------------------------------------- fixed weights
+def test_fixed_weights_combine_the_same_candidates():
+    """(½, ½) at H = 1 is "mean" on the same draws; (0.25, 0.75) weighs those candidates."""
+    obs = transitions()["next", "observation"]
+    _, mean = _sac_estimator("mean", horizon=1)
+    _, half = _sac_estimator([0.5, 0.5], horizon=1)
+    _, skew = _sac_estimator((0.25, 0.75), horizon=1)
+    assert half.horizon_weighting == (0.5, 0.5)
+    outs = []
+    for est in (mean, half, skew):
+        torch.manual_seed(3)
+        outs.append(est.horizon_candidates(obs))
+    torch.testing.assert_close(outs[1][2], outs[0][2], rtol=0, atol=1e-6)
+    cands = outs[2][0]
+    torch.testing.assert_close(outs[2][2], 0.25 * cands[0] + 0.75 * cands[1], rtol=0, atol=1e-6)
+    assert torch.equal(skew.last_horizon_weights, torch.tensor([0.25, 0.75]))
+    assert (cands[0] - cands[1]).abs().mean() > 1e-2  # the weights can be told apart
+
+
+def test_fixed_td0_weights_average_v_over_the_rollouts_next_actions():
+    """(1, 0): y = r + γ̃ V̂_0 with V̂_0 the mean over the M rollouts' a' ~ π(s') of SAC's soft
+    value, whatever the γ-model predicts (the control for STEVE)."""
+    td = transitions()
+    ys = []
+    for model_seed in (0, 1):  # two different γ-models (same sampling shapes: same draws)
+        loss, est = _sac_estimator([1.0, 0.0], horizon=1, model=small_flow(model_seed))
+        torch.manual_seed(4)
+        ys.append(est.value_estimate(td.clone()))
+        torch.manual_seed(4)
+        cands = est.horizon_candidates(td["next", "observation"])[0]
+    torch.testing.assert_close(ys[0], ys[1], rtol=0, atol=0)
+    torch.testing.assert_close(ys[1], td["next", "reward"] + 0.99 * cands[0].unsqueeze(-1))
+    _, full = _sac_estimator([0.0, 1.0], horizon=1, model=small_flow(1))
+    torch.manual_seed(4)
+    assert (full.value_estimate(td.clone()) - ys[1]).abs().mean() > 1e-2  # the model matters
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ([0.5, 0.6], "must sum to 1"),
+        ([1.5, -0.5], "finite and >= 0"),
+        ([float("nan"), 1.0], "finite and >= 0"),
+        ([1.0], "horizon \\+ 1 = 2, got 1"),
+        (["a", "b"], "fixed weights \\(numbers\\)"),
+    ],
+)
+def test_bad_fixed_weights_raise(bad, match):
+    with pytest.raises(ValueError, match=match):
+        _sac_estimator(bad, horizon=1)
+
+
+def test_fixed_weights_checked_again_when_the_horizon_changes():
+    _, est = _sac_estimator([0.5, 0.5], horizon=1)
+    est.horizon = 2
+    with pytest.raises(ValueError, match="horizon \\+ 1 = 3, got 2"):
+        est.horizon_candidates(transitions()["next", "observation"])

@@ -133,6 +133,17 @@ def test_inverse_variance_weighting_trains_and_logs_its_weights(tmp_path):
     assert all(0 <= a <= 1 and abs(a + b - 1) < 1e-5 for a, b in zip(w0, w1, strict=True))
 
 
+def test_fixed_horizon_weights_from_the_command_line_reach_the_estimator():
+    """gmve.horizon_weighting=[1.0,0.0] (hydra's list) becomes the estimator's fixed weights."""
+    from torchrl_gamma.envs import make_env
+
+    cfg = config(overrides=["gmve.horizon_weighting=[1.0,0.0]", "gmve.num_samples=4"])
+    common.validate_config(cfg)
+    parts = common.build_parts(cfg, make_env("pendulum", seed=0), torch.device("cpu"))
+    est = parts.sac_loss.value_estimator
+    assert est.horizon_weighting == (1.0, 0.0) and est.num_samples == 4
+
+
 def test_oracle_diagnostic_is_logged_and_leaves_training_unchanged(tmp_path):
     runs = {}
     for flag in ("false", "true"):
@@ -252,7 +263,12 @@ def test_resume_without_checkpoint_raises(tmp_path):
         (["collector.num_workers=3"], r"must be a multiple of collector.num_workers"),
         (["value_target=mc"], r"value_target must be 'gmve' or 'td0'"),
         (["gmve.switch_on_updates=-1"], r"gmve.switch_on_updates must be an integer >= 0"),
-        (["gmve.horizon_weighting=steve"], r"gmve.horizon_weighting must be one of"),
+        (
+            ["gmve.horizon_weighting=steve"],
+            r"gmve.horizon_weighting: horizon_weighting must be one of",
+        ),
+        (["gmve.horizon_weighting=[0.5,0.6]"], r"gmve.horizon_weighting: .* must sum to 1"),
+        (["gmve.horizon_weighting=[1.0]"], r"horizon \+ 1 = 2, got 1"),
         (
             ["gmve.horizon_weighting=inverse_variance"],
             r"set gmve.num_samples >= 2 \(got 1\)",

@@ -52,7 +52,9 @@ gmve:
   switch_on_updates: 0    # then mix TD(0) out linearly over this many updates (0: at once)
   horizon_weighting: none # none: the H-step γ-MVE value | mean: mean of horizons 0..H (MVE) |
                           # inverse_variance: STEVE's per-transition 1/variance weights over
-                          # horizons 0..H (needs num_samples >= 2; logs gmve/weight_h<h>)
+                          # horizons 0..H (needs num_samples >= 2; logs gmve/weight_h<h>) |
+                          # [w0,...,wH]: fixed convex weights over horizons 0..H ([1,0]: TD(0)
+                          # with V(s') averaged over the M rollouts' next actions)
   clamp_to_observation_spec: true  # project γ-model samples into the env's observation box
                                    # (and (cos, sin) pairs onto the unit circle)
   oracle_diagnostic: false  # log the learned γ-MVE target's bias / rmse against an exact

@@ -42,6 +42,21 @@ class EnvironmentSpec:
         return DepartureShapedReward(env, self.shaping) if self.shaping is not None else env
 
 
+def _reacher_state(o: np.ndarray) -> np.ndarray:
+    """Reacher-v5's MuJoCo state (qpos, qvel) ``[..., 8]`` from its observation ``[..., 10]``
+    = (cos θ, sin θ, target xy, θ̇, fingertip − target xy): qpos = (θ0, θ1, target xy), qvel =
+    (θ̇0, θ̇1, 0, 0) — the target never moves (its joints start at rest and have no actuator)."""
+    return np.concatenate(
+        [
+            np.arctan2(o[..., 2:4], o[..., 0:2]),
+            o[..., 4:6],
+            o[..., 6:8],
+            np.zeros_like(o[..., :2]),
+        ],
+        -1,
+    )
+
+
 ENVIRONMENTS: dict[str, EnvironmentSpec] = {
     spec.name: spec
     for spec in [
@@ -84,6 +99,7 @@ ENVIRONMENTS: dict[str, EnvironmentSpec] = {
             "Reacher-v5",
             "MuJoCo 2-link arm, 10-D obs; reward paid on the state arrived at: learned reward",
             angle_pairs=((0, 2), (1, 3)),
+            state_from_observation=_reacher_state,
         ),
         EnvironmentSpec(
             "halfcheetah",

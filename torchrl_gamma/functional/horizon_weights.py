@@ -4,9 +4,55 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["HORIZON_WEIGHTINGS", "combine_horizons", "inverse_variance_weights"]
+__all__ = [
+    "HORIZON_WEIGHTINGS",
+    "check_horizon_weighting",
+    "combine_horizons",
+    "inverse_variance_weights",
+]
 
 HORIZON_WEIGHTINGS = ("none", "mean", "inverse_variance")
+
+
+def check_horizon_weighting(weighting, horizon: int | None = None):
+    r"""``weighting`` validated: one of :data:`HORIZON_WEIGHTINGS`, or fixed convex weights
+    :math:`(w_0, …, w_H)` over the candidates (returned as a tuple of floats).
+
+    Fixed weights must be finite, non-negative and sum to 1 (within 1e-6); with ``horizon``
+    given, there must be ``horizon + 1`` of them. ``(1, 0)`` is TD(0) with V(s') averaged
+    over the rollouts' next actions; ``(0.5, 0.5)`` at H = 1 is ``"mean"``.
+
+    Example:
+        >>> check_horizon_weighting([0.75, 0.25], horizon=1)
+        (0.75, 0.25)
+        >>> check_horizon_weighting("mean")
+        'mean'
+    """
+    if isinstance(weighting, str):
+        if weighting not in HORIZON_WEIGHTINGS:
+            raise ValueError(
+                f"horizon_weighting must be one of {HORIZON_WEIGHTINGS} or a sequence of H + 1 "
+                f"fixed weights, got {weighting!r}"
+            )
+        return weighting
+    try:
+        weights = tuple(float(w) for w in weighting)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"horizon_weighting must be one of {HORIZON_WEIGHTINGS} or a sequence of H + 1 "
+            f"fixed weights (numbers), got {weighting!r}"
+        ) from None
+    total = sum(weights)
+    if not weights or any(not (w >= 0) or w == float("inf") for w in weights):
+        raise ValueError(f"fixed horizon weights must be finite and >= 0, got {weights}")
+    if abs(total - 1.0) > 1e-6:
+        raise ValueError(f"fixed horizon weights must sum to 1, got {weights} (sum {total:g})")
+    if horizon is not None and horizon > 0 and len(weights) != horizon + 1:
+        raise ValueError(
+            f"fixed horizon weights need one weight per candidate V̂_0..V̂_H, i.e. horizon + 1 = "
+            f"{horizon + 1}, got {len(weights)}: {weights}"
+        )
+    return weights
 
 
 def inverse_variance_weights(variances: torch.Tensor, dim: int = 0) -> torch.Tensor:

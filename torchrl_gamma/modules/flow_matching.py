@@ -10,11 +10,14 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import MLP
 
-from torchrl_gamma._checks import check_positive_int
+from torchrl_gamma._checks import check_nonneg_int, check_positive_int
 from torchrl_gamma.functional.flow_matching import INTEGRATORS, integrate
 from torchrl_gamma.modules.parameterization import NormalizedGammaModel
 
 __all__ = ["FlowMatchingGammaModel"]
+
+
+NUM_FREQUENCIES = 4  # default Fourier features of the time
 
 
 class FlowMatchingGammaModel(NormalizedGammaModel):
@@ -41,13 +44,15 @@ class FlowMatchingGammaModel(NormalizedGammaModel):
     No tractable density is provided (``log_prob`` raises ``NotImplementedError``); the
     instantaneous change of variables would cost a divergence per step.
 
-    The field is an MLP on ``[u, t, sin/cos(2π k t) for k = 1..4, s̃, a]`` (SiLU).
+    The field is an MLP on ``[u, t, sin/cos(2π k t) for k = 1..F, s̃, a]`` (SiLU; F =
+    ``num_frequencies``, 4 by default, 0 for the raw time only).
 
     Args:
         observation_dim, action_dim: sizes of s and a.
         hidden_sizes: MLP hidden layers.
         num_steps: integration steps for sampling (and TD targets).
         method: ``"euler"`` or ``"midpoint"``.
+        num_frequencies: F, Fourier features of the time ``t`` fed to the field.
         delta: model ``s_e - s`` instead of ``s_e`` (default True).
         in_keys, out_keys, validate_args: see :class:`~torchrl_gamma.GammaModelModule`.
 
@@ -61,7 +66,7 @@ class FlowMatchingGammaModel(NormalizedGammaModel):
         torch.Size([5, 3])
     """
 
-    NUM_FREQUENCIES = 4
+    NUM_FREQUENCIES = NUM_FREQUENCIES
 
     compile_methods = ("_sample", "flow", "vector_field")
 
@@ -73,6 +78,7 @@ class FlowMatchingGammaModel(NormalizedGammaModel):
         hidden_sizes: Sequence[int] = (256, 256),
         num_steps: int = 10,
         method: str = "midpoint",
+        num_frequencies: int = NUM_FREQUENCIES,
         delta: bool = True,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
@@ -90,7 +96,8 @@ class FlowMatchingGammaModel(NormalizedGammaModel):
         if method not in INTEGRATORS:
             raise ValueError(f"method must be one of {INTEGRATORS}, got {method!r}")
         self.method = method
-        time_features = 1 + 2 * self.NUM_FREQUENCIES
+        self.num_frequencies = check_nonneg_int(num_frequencies, "num_frequencies")
+        time_features = 1 + 2 * self.num_frequencies
         self.net = MLP(
             in_features=2 * observation_dim + time_features + action_dim,
             out_features=observation_dim,
@@ -98,7 +105,7 @@ class FlowMatchingGammaModel(NormalizedGammaModel):
             activation_class=nn.SiLU,
         )
         self.register_buffer(
-            "frequencies", 2 * math.pi * torch.arange(1, self.NUM_FREQUENCIES + 1.0)
+            "frequencies", 2 * math.pi * torch.arange(1, self.num_frequencies + 1.0)
         )
 
     # ---------------------------------------------------------------- the field

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass
 
@@ -15,7 +15,10 @@ from torchrl.objectives.value import TD0Estimator
 
 from torchrl_gamma._checks import check_discounts, check_nonneg_int, check_positive_int
 from torchrl_gamma.functional.gmve import CONVENTIONS, gamma_mve_value
-from torchrl_gamma.functional.horizon_weights import HORIZON_WEIGHTINGS, inverse_variance_weights
+from torchrl_gamma.functional.horizon_weights import (
+    check_horizon_weighting,
+    inverse_variance_weights,
+)
 from torchrl_gamma.modules.base import GammaModelModule
 from torchrl_gamma.modules.rollout import gamma_rollout
 from torchrl_gamma.value.sac import SACPolicy, SACSoftValue
@@ -90,7 +93,11 @@ class GammaMVEEstimator(TD0Estimator):
               :math:`\sigma_h^2` the variance of :math:`\hat V_h` over the M rollouts and,
               when the value network writes ``value_ensemble`` ``[*B, K]`` (SAC's target
               critics through :meth:`from_sac_loss`), the K ensemble members. A candidate of
-              zero variance takes all the weight. Needs ``num_samples >= 2``.
+              zero variance takes all the weight. Needs ``num_samples >= 2``;
+            * fixed weights ``(w_0, …, w_H)`` (non-negative, summing to 1):
+              :math:`\sum_h w_h \hat V_h` — e.g. ``(1, 0)``: TD(0) with V(s') averaged over
+              the M rollouts' next actions (the control for what the γ-model adds);
+              ``(0.5, 0.5)`` at H = 1 equals ``"mean"``.
 
             In both, each candidate's value is the mean over the M rollouts of the value
             network's own output (SAC: the min over critics); the mean weights of the last
@@ -161,7 +168,7 @@ class GammaMVEEstimator(TD0Estimator):
         reward_convention: str = "departure",
         entropy_coef: float | Callable[[], torch.Tensor] = 0.0,
         td0_weight: float = 0.0,
-        horizon_weighting: str = "none",
+        horizon_weighting: str | Sequence[float] = "none",
         differentiable: bool = False,
         device: torch.device | None = None,
     ) -> None:
@@ -183,11 +190,7 @@ class GammaMVEEstimator(TD0Estimator):
         self.reward_convention = reward_convention
         self.entropy_coef = entropy_coef
         self.td0_weight = td0_weight
-        if horizon_weighting not in HORIZON_WEIGHTINGS:
-            raise ValueError(
-                f"horizon_weighting must be one of {HORIZON_WEIGHTINGS}, got {horizon_weighting!r}"
-            )
-        self.horizon_weighting = horizon_weighting
+        self.horizon_weighting = check_horizon_weighting(horizon_weighting, self.horizon)
         self._check_samples_for_weighting()
         self.last_horizon_weights: torch.Tensor | None = None
         self.__dict__["gamma_model"] = gamma_model
@@ -262,7 +265,7 @@ class GammaMVEEstimator(TD0Estimator):
         num_samples: int = 1,
         reward_convention: str = "departure",
         gamma: float | None = None,
-        horizon_weighting: str = "none",
+        horizon_weighting: str | Sequence[float] = "none",
     ) -> GammaMVEEstimator:
         """Build the estimator from a TorchRL ``SACLoss`` (version 1 or 2).
 
@@ -507,6 +510,10 @@ class GammaMVEEstimator(TD0Estimator):
         elif self.horizon_weighting == "mean":
             combined = candidates.mean(0)
             weights = torch.full((horizon + 1,), 1 / (horizon + 1), dtype=candidates.dtype)
+        elif isinstance(self.horizon_weighting, tuple):
+            check_horizon_weighting(self.horizon_weighting, horizon)  # horizon may have changed
+            weights = candidates.new_tensor(self.horizon_weighting)
+            combined = (weights.view(-1, *[1] * len(batch)) * candidates).sum(0)
         else:
             combined = candidates[-1]
             weights = torch.zeros(horizon + 1, dtype=candidates.dtype, device=candidates.device)
