@@ -117,7 +117,7 @@ def merge_rows(rows, path: Path, ours: set) -> list[dict]:
                 )
             checked += 1
         merged.append(
-            {k: (v if k in ("env", "model") else float(v)) for k, v in r.items()}
+            {k: (v if k in ("env", "model") else float(v)) for k, v in r.items() if v != ""}
             | {"gamma": key[1], "start": key[2], "train_steps": int(float(r["train_steps"]))}
         )
     if rows and len(merged) > len(rows) and not checked:
@@ -180,4 +180,31 @@ def summary_markdown(summary) -> str:
                 f"{r['emd']:.3f} / {r['value_mse']:.3g} ({r['value_rel']:.2g})" if r else "–"
             )
         lines.append(f"| {env} | {gamma} | " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def convergence_markdown(summary, reference: str = "flow_mle") -> str:
+    """``--converge`` runs as a markdown table: one row per (env, γ, model) with the reported
+    starts' EMD and value MSE (relative), the updates to the best validation model and to the
+    stop, the training seconds to the stop, and each metric as a ratio to ``reference``'s in
+    the same cell (the issue's goals: flow matching at ≤ ½ the spline flow's EMD, ≤ ⅕ its
+    value MSE, at no more wall time)."""
+    cells = {(r["env"], r["gamma"], r["model"]): r for r in summary}
+    lines = [
+        f"| env | γ | model | EMD | value MSE (rel.) | best / stop updates | train s | "
+        f"EMD ÷ {reference} | value MSE ÷ {reference} | time ÷ {reference} |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in summary:
+        ref = cells.get((r["env"], r["gamma"], reference))
+
+        def ratio(key, r=r, ref=ref):
+            return f"{r[key] / ref[key]:.2f}" if ref and ref[key] > 0 else "–"
+
+        lines.append(
+            f"| {r['env']} | {r['gamma']} | {r['model']} | {r['emd']:.3f} | "
+            f"{r['value_mse']:.3g} ({r['value_rel']:.2g}) | "
+            f"{int(r['train_steps'])} / {int(r['stop_steps'])} | {r['train_seconds']:.0f} | "
+            f"{ratio('emd')} | {ratio('value_mse')} | {ratio('train_seconds')} |"
+        )
     return "\n".join(lines) + "\n"

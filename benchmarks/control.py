@@ -70,6 +70,10 @@ METHODS = {
     "gmve_td0_m4": ("sac_gmve", ["gmve.horizon_weighting=[1.0,0.0]", "gmve.num_samples=4"]),
     # MVE's mean over horizons (Feinberg et al. 2018): at H = 1, ½ TD(0) + ½ γ-MVE, same a'
     "gmve_mean": ("sac_gmve", ["gmve.horizon_weighting=mean"]),
+    # next candidates (round 3's reading): the 4-action averaging that helps Pendulum with
+    # (part of) the γ-model that helps Acrobot
+    "gmve_mean_m4": ("sac_gmve", ["gmve.horizon_weighting=mean", "gmve.num_samples=4"]),
+    "gmve_w75_m4": ("sac_gmve", ["gmve.horizon_weighting=[0.75,0.25]", "gmve.num_samples=4"]),
     # gmve, plus the learned-vs-oracle target diagnostic on logged steps (same training)
     "gmve_diag": ("sac_gmve", ["gmve.oracle_diagnostic=true"]),
     # the oracle γ-model (exact samples by simulation under the live actor; issue 13)

@@ -34,7 +34,23 @@ Training budget: ``--steps`` 1,500 updates per model with a target-network rate 
 error. Measured on Pendulum at γ = 0.9 and 1,500 updates: τ = 0.005 gave EMD 1.34 / value MSE
 572 (flow, mle) and 1.35 / 442 (flow matching); τ = 0.05 gave 0.97 / 61 and 1.00 / 25.
 
+Convergence (``--converge``, issue 15): ``--steps`` becomes the most updates; every
+``--eval-every`` updates the model is evaluated on ``--val-starts`` *validation* starts (their
+own cached ground truth, disjoint from the reported starts), training stops when the monitored
+validation metric (``--monitor`` emd | value_rel) has not improved by ``--min-rel`` for
+``--patience`` evaluations counted from the first one at the final γ, and the best validation
+model is kept (``_convergence.py``). ``curves.csv`` and ``convergence.png`` hold the validation
+curves against updates and training seconds (evaluation time excluded). Knobs kept as options:
+``--tau-end`` (target rate annealed geometrically from ``--tau``), ``--curriculum-steps``
+(discount curriculum), ``--fm-hidden``/``--fm-steps``/``--fm-method``/``--fm-frequencies``
+(flow matching's field width/depth, integration steps and method, time features).
+``--save-models`` writes each trained module (loads into ``GammaMVEEstimator`` or ``--load``).
+Reacher's value metric uses Reacher's own reward formula as a reward of the state
+(:func:`_prediction_truth.prediction_reward`).
+
     python benchmarks/prediction.py                  # Pendulum + Acrobot, 4 γ, 3 models
+    python benchmarks/prediction.py --envs pendulum,acrobot,reacher --gammas 0.99 \
+        --models flow_mle,gan,fm_td2 --steps 10000 --converge --save-models   # converged
     python benchmarks/prediction.py --envs pendulum --gammas 0.99 --models flow_mle --steps 8000
     python benchmarks/prediction.py --smoke          # tiny (CI)
     python benchmarks/prediction.py --address auto   # one Ray task per model, on a cluster
@@ -66,6 +82,7 @@ ROOT = BENCH.parent
 sys.path.insert(0, str(BENCH))
 from _convergence import Plateau  # noqa: E402
 from _prediction_metrics import (  # noqa: E402
+    convergence_markdown,
     evaluate_gamma_model,
     merge_rows,
     summarise,
@@ -367,6 +384,8 @@ def main(argv=None):
     _write_csv(out / "metrics.csv", rows)
     _write_csv(out / "summary.csv", summary)
     (out / "summary.md").write_text(summary_markdown(summary))
+    if curve:
+        (out / "summary_converged.md").write_text(convergence_markdown(summary))
     for env in envs if here else []:
         plot_samples(env, cells, here, args.gamma_list, out / f"samples_{env}.png")
     plot_metrics(summary, envs, models, out / "metrics_vs_gamma.png")
