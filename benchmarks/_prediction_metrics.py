@@ -184,7 +184,7 @@ def summary_markdown(summary) -> str:
 
 
 def convergence_markdown(summary, reference: str = "flow_mle") -> str:
-    """``--converge`` runs as a markdown table: one row per (env, γ, model) with the reported
+    """The summary as a markdown table (``summary_detail.md``): one row per (env, γ, model) with the reported
     starts' EMD and value MSE (relative), the updates to the best validation model and to the
     stop, the training seconds to the stop, and each metric as a ratio to ``reference``'s in
     the same cell (the issue's goals: flow matching at ≤ ½ the spline flow's EMD, ≤ ⅕ its

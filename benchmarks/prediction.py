@@ -40,7 +40,8 @@ own cached ground truth, disjoint from the reported starts), training stops when
 validation metric (``--monitor`` emd | value_rel) has not improved by ``--min-rel`` for
 ``--patience`` evaluations counted from the first one at the final γ, and the best validation
 model is kept (``_convergence.py``). ``curves.csv`` and ``convergence.png`` hold the validation
-curves against updates and training seconds (evaluation time excluded). Knobs kept as options:
+curves against updates and training seconds (evaluation time excluded); ``summary_detail.md``
+(every run) adds the updates, the training time and the ratios to the spline flow's. Knobs kept as options:
 ``--tau-end`` (target rate annealed geometrically from ``--tau``), ``--curriculum-steps``
 (discount curriculum), ``--fm-hidden``/``--fm-steps``/``--fm-method``/``--fm-frequencies``
 (flow matching's field width/depth, integration steps and method, time features).
@@ -384,8 +385,7 @@ def main(argv=None):
     _write_csv(out / "metrics.csv", rows)
     _write_csv(out / "summary.csv", summary)
     (out / "summary.md").write_text(summary_markdown(summary))
-    if curve:
-        (out / "summary_converged.md").write_text(convergence_markdown(summary))
+    (out / "summary_detail.md").write_text(convergence_markdown(summary))
     for env in envs if here else []:
         plot_samples(env, cells, here, args.gamma_list, out / f"samples_{env}.png")
     plot_metrics(summary, envs, models, out / "metrics_vs_gamma.png")

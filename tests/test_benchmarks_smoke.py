@@ -135,7 +135,7 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
         assert float(r["tau"]) == pytest.approx(expected)
     assert all(float(r["emd"]) > 0 and float(r["value_rel"]) >= 0 for r in curve)
     assert (out / "convergence.png").stat().st_size > 0
-    table = (out / "summary_converged.md").read_text()
+    table = (out / "summary_detail.md").read_text()
     assert re.search(r"\| pendulum \| 0.9 \| fm_td2 \| [\d.]+ \| .+ \| (4|8|10) / 10 \|", table)
     fm_rows = [r for r in summary if r["model"] == "fm_td2"]
     assert all(int(float(r["stop_steps"])) == 10 for r in fm_rows)
