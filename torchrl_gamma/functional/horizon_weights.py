@@ -28,20 +28,15 @@ def check_horizon_weighting(weighting, horizon: int | None = None):
         >>> check_horizon_weighting("mean")
         'mean'
     """
+    expected = f"horizon_weighting must be one of {HORIZON_WEIGHTINGS} or a sequence of H + 1"
     if isinstance(weighting, str):
         if weighting not in HORIZON_WEIGHTINGS:
-            raise ValueError(
-                f"horizon_weighting must be one of {HORIZON_WEIGHTINGS} or a sequence of H + 1 "
-                f"fixed weights, got {weighting!r}"
-            )
+            raise ValueError(f"{expected} fixed weights, got {weighting!r}")
         return weighting
     try:
         weights = tuple(float(w) for w in weighting)
     except (TypeError, ValueError):
-        raise ValueError(
-            f"horizon_weighting must be one of {HORIZON_WEIGHTINGS} or a sequence of H + 1 "
-            f"fixed weights (numbers), got {weighting!r}"
-        ) from None
+        raise ValueError(f"{expected} fixed weights (numbers), got {weighting!r}") from None
     total = sum(weights)
     if not weights or any(not (w >= 0) or w == float("inf") for w in weights):
         raise ValueError(f"fixed horizon weights must be finite and >= 0, got {weights}")
@@ -87,18 +82,20 @@ def inverse_variance_weights(variances: torch.Tensor, dim: int = 0) -> torch.Ten
 
 
 def combine_horizons(
-    candidates: torch.Tensor, weighting: str, variances: torch.Tensor | None = None
+    candidates: torch.Tensor, weighting, variances: torch.Tensor | None = None
 ) -> torch.Tensor:
     r"""One value from the candidate values :math:`\hat V_0, …, \hat V_H` (``dim 0``).
 
     * ``"mean"``: :math:`\frac{1}{H+1}\sum_h \hat V_h` (MVE's average over horizons,
       Feinberg et al. 2018);
     * ``"inverse_variance"``: :math:`\sum_h w_h \hat V_h` with
-      :func:`inverse_variance_weights` of ``variances`` (STEVE, Buckman et al. 2018).
+      :func:`inverse_variance_weights` of ``variances`` (STEVE, Buckman et al. 2018);
+    * fixed weights :math:`(w_0, …, w_H)`: :math:`\sum_h w_h \hat V_h`
+      (checked by :func:`check_horizon_weighting`).
 
     Args:
         candidates: ``[H + 1, *B]`` candidate values.
-        weighting: ``"mean"`` or ``"inverse_variance"``.
+        weighting: ``"mean"``, ``"inverse_variance"`` or a sequence of H + 1 fixed weights.
         variances: ``[H + 1, *B]``, needed by ``"inverse_variance"``.
 
     Returns:
@@ -110,7 +107,13 @@ def combine_horizons(
         tensor([2.])
         >>> combine_horizons(v, "inverse_variance", torch.tensor([[1.0], [3.0]]))
         tensor([1.5000])
+        >>> combine_horizons(v, (0.75, 0.25))
+        tensor([1.5000])
     """
+    if not isinstance(weighting, str):
+        weights = check_horizon_weighting(weighting, candidates.shape[0] - 1)
+        weights = candidates.new_tensor(weights).view(-1, *[1] * (candidates.ndim - 1))
+        return (weights * candidates).sum(0)
     if weighting == "mean":
         return candidates.mean(0)
     if weighting == "inverse_variance":
@@ -122,5 +125,6 @@ def combine_horizons(
             )
         return (inverse_variance_weights(variances, 0) * candidates).sum(0)
     raise ValueError(
-        f"weighting must be 'mean' or 'inverse_variance' to combine horizons, got {weighting!r}"
+        f"weighting must be 'mean' or 'inverse_variance' (or a sequence of fixed weights) to "
+        f"combine horizons, got {weighting!r}"
     )

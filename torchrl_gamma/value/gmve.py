@@ -17,6 +17,7 @@ from torchrl_gamma._checks import check_discounts, check_nonneg_int, check_posit
 from torchrl_gamma.functional.gmve import CONVENTIONS, gamma_mve_value
 from torchrl_gamma.functional.horizon_weights import (
     check_horizon_weighting,
+    combine_horizons,
     inverse_variance_weights,
 )
 from torchrl_gamma.modules.base import GammaModelModule
@@ -510,10 +511,9 @@ class GammaMVEEstimator(TD0Estimator):
         elif self.horizon_weighting == "mean":
             combined = candidates.mean(0)
             weights = torch.full((horizon + 1,), 1 / (horizon + 1), dtype=candidates.dtype)
-        elif isinstance(self.horizon_weighting, tuple):
-            check_horizon_weighting(self.horizon_weighting, horizon)  # horizon may have changed
+        elif isinstance(self.horizon_weighting, tuple):  # re-checked: horizon may have changed
+            combined = combine_horizons(candidates, self.horizon_weighting)
             weights = candidates.new_tensor(self.horizon_weighting)
-            combined = (weights.view(-1, *[1] * len(batch)) * candidates).sum(0)
         else:
             combined = candidates[-1]
             weights = torch.zeros(horizon + 1, dtype=candidates.dtype, device=candidates.device)
