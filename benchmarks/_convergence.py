@@ -15,7 +15,7 @@ import copy
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 __all__ = ["Plateau", "polyak_rate", "train_to_convergence"]
 
@@ -29,7 +29,7 @@ class Plateau:
     :math:`m^\star` is the best value so far; a non-finite value never improves. :meth:`update`
     returns True on the ``patience``-th evaluation in a row without improvement. The rule is
     applied only from evaluation ``start`` on (e.g. after a discount curriculum has reached
-    the final γ): earlier values are recorded but neither improve nor count.
+    the final γ): earlier values neither improve nor count.
 
     Example:
         >>> rule = Plateau(patience=2, min_rel=0.1)
@@ -46,7 +46,6 @@ class Plateau:
     best_index: int = -1
     index: int = -1
     since_best: int = 0
-    history: list = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.patience, int) and self.patience >= 1):
@@ -57,7 +56,6 @@ class Plateau:
     def update(self, value: float) -> bool:
         """Record one evaluation; True when training should stop."""
         self.index += 1
-        self.history.append(float(value))
         if self.index < self.start:
             return False
         if math.isfinite(value) and (

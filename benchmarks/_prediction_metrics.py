@@ -132,27 +132,37 @@ def _ratio(a, b) -> float:
     return float(a / b) if b > 0 else float("nan")
 
 
+def mean_metrics(rows) -> dict:
+    """Over one model's per-start rows: mean EMD, value MSE, and that MSE divided by the
+    variance of the true values over the starts (1 = no better than predicting every start's
+    value by their mean; NaN when the true values do not vary)."""
+    value_mse = float(np.mean([(r["value_model"] - r["value_mc"]) ** 2 for r in rows]))
+    return dict(
+        emd=float(np.mean([r["emd"] for r in rows])),
+        value_mse=value_mse,
+        value_rel=_ratio(value_mse, np.var([r["value_mc"] for r in rows])),
+    )
+
+
 def summarise(rows):
     out = []
     keys = sorted({(r["env"], r["gamma"], r["model"]) for r in rows})
     for env, gamma, name in keys:
         rs = [r for r in rows if (r["env"], r["gamma"], r["model"]) == (env, gamma, name)]
-        value_mse = float(np.mean([(r["value_model"] - r["value_mc"]) ** 2 for r in rs]))
+        means = mean_metrics(rs)
         out.append(
             dict(
                 env=env,
                 gamma=gamma,
                 model=name,
                 starts=len(rs),
-                emd=float(np.mean([r["emd"] for r in rs])),
+                emd=means["emd"],
                 energy=float(np.mean([r["energy"] for r in rs])),
                 sw2=float(np.mean([r["sw2"] for r in rs])),
                 nll=float(np.mean([r["nll"] for r in rs])),
-                value_mse=value_mse,
+                value_mse=means["value_mse"],
                 value_mc_se2=float(np.mean([r["value_se"] ** 2 for r in rs])),
-                # value MSE / variance of the true values over starts: 1 = no better than
-                # predicting every start's value by their mean
-                value_rel=_ratio(value_mse, np.var([r["value_mc"] for r in rs])),
+                value_rel=means["value_rel"],
                 train_steps=rs[0]["train_steps"],
                 train_seconds=rs[0]["train_seconds"],
                 # updates done (> train_steps, the best validation step, when it converged)

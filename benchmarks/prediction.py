@@ -75,7 +75,6 @@ from pathlib import Path
 
 os.environ.setdefault("RL_WARNINGS", "False")  # target updates are GammaModelTrainer's
 
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 BENCH = Path(__file__).resolve().parent
@@ -85,6 +84,7 @@ from _convergence import Plateau  # noqa: E402
 from _prediction_metrics import (  # noqa: E402
     convergence_markdown,
     evaluate_gamma_model,
+    mean_metrics,
     merge_rows,
     summarise,
     summary_markdown,
@@ -143,23 +143,14 @@ def _map_args(args):
 def validation_metrics(inputs, reward, gamma, seed) -> Callable:
     """``model -> {emd, value_mse, value_rel}`` on the cell's validation starts (the
     convergence curve; under a forked RNG, so evaluating does not change training)."""
-    v_true = None
 
     def evaluate(model) -> dict:
-        nonlocal v_true
         with torch.random.fork_rng(devices=[]):
             rows, _ = evaluate_gamma_model(
                 model, inputs["val_obs"], inputs["val_act"], inputs["val_truth"], reward,
                 inputs["actor"], gamma, seed=seed,
             )  # fmt: skip
-        v_true = np.array([r["value_mc"] for r in rows])
-        mse = float(np.mean([(r["value_model"] - r["value_mc"]) ** 2 for r in rows]))
-        var = float(np.var(v_true))
-        return dict(
-            emd=float(np.mean([r["emd"] for r in rows])),
-            value_mse=mse,
-            value_rel=mse / var if var > 0 else float("nan"),
-        )
+        return mean_metrics(rows)
 
     return evaluate
 
@@ -216,10 +207,10 @@ def run_model(env, gamma, name, args, loaded) -> dict:
         )  # fmt: skip
     for point in curve:
         point.update(env=env, gamma=gamma, model=name)
-    emd = np.mean([r["emd"] for r in per_start])
-    mse = np.mean([(r["value_model"] - r["value_mc"]) ** 2 for r in per_start])
+    means = mean_metrics(per_start)
     print(
-        f"  {env:9s} γ={gamma:<5} {name:13s} EMD {emd:7.3f}  value MSE {mse:10.3f}  "
+        f"  {env:9s} γ={gamma:<5} {name:13s} EMD {means['emd']:7.3f}  "
+        f"value MSE {means['value_mse']:10.3f}  "
         f"train {info['seconds']:5.0f} s, {info['steps']} updates (best {info['best_step']})",
         flush=True,
     )
