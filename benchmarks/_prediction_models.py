@@ -59,6 +59,8 @@ MODELS: dict[str, ModelSpec] = {
     # flow matching (Temporal Difference Flows), the recipe's gamma_model=flow_matching
     "fm_td2": ModelSpec(_flow_matching, "td2_cfm", hidden_sizes=(256, 256), lr=3e-4),
     "fm_td_cfm": ModelSpec(_flow_matching, "td_cfm", hidden_sizes=(256, 256), lr=3e-4),
+    # td_cfm with the bootstrap sample's own noise as the path's start (coupled)
+    "fm_td_cfm_c": ModelSpec(_flow_matching, "td_cfm_c", hidden_sizes=(256, 256), lr=3e-4),
     "gan": ModelSpec(
         _gan,
         "gan",

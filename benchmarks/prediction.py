@@ -46,6 +46,8 @@ curves against updates and training seconds (evaluation time excluded); ``summar
 (discount curriculum), ``--fm-hidden``/``--fm-steps``/``--fm-method``/``--fm-frequencies``
 (flow matching's field width/depth, integration steps and method, time features).
 ``--save-models`` writes each trained module (loads into ``GammaMVEEstimator`` or ``--load``).
+``--tag @wide`` renames a run's models (``fm_td2@wide``), so that runs of one family with
+different options ``--merge`` into one table.
 Reacher's value metric uses Reacher's own reward formula as a reward of the state
 (:func:`_prediction_truth.prediction_reward`).
 
@@ -56,6 +58,8 @@ Reacher's value metric uses Reacher's own reward formula as a reward of the stat
     python benchmarks/prediction.py --smoke          # tiny (CI)
     python benchmarks/prediction.py --address auto   # one Ray task per model, on a cluster
     python benchmarks/prediction.py --models "" --merge a/metrics.csv --merge b/metrics.csv --out c
+    python benchmarks/prediction.py --models fm_td2 --fm-hidden 512,512,512 --tag @wide \
+        --merge a/metrics.csv --out d   # a variant beside an earlier run's models
 
 Split by concern: ``_prediction_truth.py`` (the policy, Monte-Carlo ground truth and its cache),
 ``_prediction_models.py`` (model families, training), ``_prediction_metrics.py`` (per-start
@@ -68,6 +72,7 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -160,7 +165,7 @@ def fm_options(args) -> dict:
 
 
 def model_path(args, env, gamma, name) -> Path:
-    return Path(args.out) / "models" / f"{env}_g{gamma}_{name}.pt"
+    return Path(args.out) / "models" / f"{env}_g{gamma}_{name}{args.tag}.pt"
 
 
 def run_model(env, gamma, name, args, loaded) -> dict:
@@ -200,16 +205,17 @@ def run_model(env, gamma, name, args, loaded) -> dict:
     per_start, samples = evaluate_gamma_model(
         model, obs, act, inputs["truth"], reward, actor, gamma, seed=args.seed
     )
+    label = name + args.tag
     for r in per_start:
         r.update(
-            env=env, gamma=gamma, model=name, train_steps=info["best_step"],
+            env=env, gamma=gamma, model=label, train_steps=info["best_step"],
             train_seconds=info["seconds"], stop_steps=info["steps"],
         )  # fmt: skip
     for point in curve:
-        point.update(env=env, gamma=gamma, model=name)
+        point.update(env=env, gamma=gamma, model=label)
     means = mean_metrics(per_start)
     print(
-        f"  {env:9s} γ={gamma:<5} {name:13s} EMD {means['emd']:7.3f}  "
+        f"  {env:9s} γ={gamma:<5} {label:13s} EMD {means['emd']:7.3f}  "
         f"value MSE {means['value_mse']:10.3f}  "
         f"train {info['seconds']:5.0f} s, {info['steps']} updates (best {info['best_step']})",
         flush=True,
@@ -219,18 +225,19 @@ def run_model(env, gamma, name, args, loaded) -> dict:
         curve=curve,
     )  # fmt: skip
     if has_value_map(env, gamma, args):
-        out["value_map"] = value_map(env, [(name, model)], actor, reward, gamma, *_map_args(args))
+        out["value_map"] = value_map(env, [(label, model)], actor, reward, gamma, *_map_args(args))
     return out
 
 
-def merge_cells(jobs, results: dict, models) -> dict:
-    """Per (env, γ): the models' rows, samples and value maps together, in ``models`` order."""
+def merge_cells(jobs, results: dict, models, tag="") -> dict:
+    """Per (env, γ): the models' rows, samples and value maps together, in ``models`` order
+    (samples under the models' output names, ``name + tag``)."""
     cells = {}
     for job in jobs:
         parts = [results[(*job, name)] for name in models]
         cell = dict(
             rows=[r for p in parts for r in p["rows"]],
-            samples={name: p["samples"] for name, p in zip(models, parts, strict=True)},
+            samples={name + tag: p["samples"] for name, p in zip(models, parts, strict=True)},
             truth=parts[0]["truth"],
             obs=parts[0]["obs"],
         )
@@ -324,6 +331,12 @@ def main(argv=None):
         "models join the summary and metric plots (checked: same Monte-Carlo values per start); "
         "with --models '' the runs are only merged",
     )
+    parser.add_argument(
+        "--tag",
+        default="",
+        help="appended to every model's name in the outputs and saved files (e.g. "
+        "'@wide'), so that runs of one model with different options --merge side by side",
+    )
     add_runner_arguments(parser)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--smoke", action="store_true")
@@ -339,6 +352,11 @@ def main(argv=None):
         args.cache = str(Path(args.out) / "ground_truth")
     envs = args.envs.split(",")
     args.gamma_list = [float(g) for g in args.gammas.split(",")]
+    if not re.fullmatch(r"[A-Za-z0-9_.@+-]*", args.tag):
+        raise SystemExit(
+            f"--tag {args.tag!r}: use letters, digits and _ . @ + - only (it becomes part of "
+            "file names), e.g. --tag @wide"
+        )
     loaded = dict(item.split("=", 1) for item in args.load)
     models = [m for m in args.models.split(",") if m] + list(loaded)
     for name in models:
@@ -360,12 +378,13 @@ def main(argv=None):
             pass
         tasks = [(*job, name, args, loaded) for job in jobs for name in models]
         results = {task[:3]: out for task, out in run_tasks(run_model, tasks)}
-    cells = merge_cells(jobs, results, models)
+    cells = merge_cells(jobs, results, models, args.tag)
     rows = [r for c in cells.values() for r in c["rows"]]
     curve = [p for out_ in results.values() for p in out_["curve"]]
     if curve:
         _write_csv(out / "curves.csv", curve)
         plot_convergence(curve, out / "convergence.png")
+    models = [name + args.tag for name in models]  # the names in every output from here on
     here = list(models)  # the models with samples (plots of samples show these)
     for path in args.merge:
         rows = merge_rows(rows, Path(path), set(models) | {r["model"] for r in rows})

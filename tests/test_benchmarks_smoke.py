@@ -118,7 +118,7 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     (tmp_path / "first.csv").write_text((out / "metrics.csv").read_text())
     # ... trained to convergence with the new options, and saved (issue 15)
     converge = ["--converge", "--save-models", "--tau-end", "0.01", "--curriculum-steps", "2"]
-    fm = ["--fm-steps", "2", "--fm-method", "euler", "--fm-frequencies", "0"]
+    fm = ["--fm-steps", "2", "--fm-method", "euler", "--fm-frequencies", "0", "--tag", "@e2"]
     monkeypatch.setattr(
         sys,
         "argv",
@@ -126,9 +126,9 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     )
     runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
     summary = list(csv.DictReader(open(out / "summary.csv")))
-    assert {r["model"] for r in summary} == {"flow_mle", "gan", "gauss", "fm_td2"}
+    assert {r["model"] for r in summary} == {"flow_mle", "gan", "gauss", "fm_td2@e2"}
     curve = list(csv.DictReader(open(out / "curves.csv")))
-    assert {(r["gamma"], r["model"]) for r in curve} == {("0.5", "fm_td2"), ("0.9", "fm_td2")}
+    assert {(r["gamma"], r["model"]) for r in curve} == {("0.5", "fm_td2@e2"), ("0.9", "fm_td2@e2")}
     assert [int(r["step"]) for r in curve if r["gamma"] == "0.9"] == [4, 8, 10]  # smoke: 10
     for r in curve:  # the rate of the update before the evaluation: 0.05 → 0.01 geometric
         expected = 0.05 * (0.01 / 0.05) ** ((int(r["step"]) - 1) / 10)
@@ -136,10 +136,10 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     assert all(float(r["emd"]) > 0 and float(r["value_rel"]) >= 0 for r in curve)
     assert (out / "convergence.png").stat().st_size > 0
     table = (out / "summary_detail.md").read_text()
-    assert re.search(r"\| pendulum \| 0.9 \| fm_td2 \| [\d.]+ \| .+ \| (4|8|10) / 10 \|", table)
-    fm_rows = [r for r in summary if r["model"] == "fm_td2"]
+    assert re.search(r"\| pendulum \| 0.9 \| fm_td2@e2 \| [\d.]+ \| .+ \| (4|8|10) / 10 \|", table)
+    fm_rows = [r for r in summary if r["model"] == "fm_td2@e2"]
     assert all(int(float(r["stop_steps"])) == 10 for r in fm_rows)
-    saved = torch.load(out / "models" / "pendulum_g0.9_fm_td2.pt", weights_only=False)
+    saved = torch.load(out / "models" / "pendulum_g0.9_fm_td2@e2.pt", weights_only=False)
     assert (saved.num_steps, saved.method, saved.num_frequencies) == (2, "euler", 0)
     _saved_model_drives_gamma_mve(saved)
     # merge-only: two runs' metrics into one summary, checked against each other
@@ -153,7 +153,7 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
             w.writerows({**r, **change} for r in rows if keep(r))
         return str(path)
 
-    fm = write("fm.csv", lambda r: r["model"] == "fm_td2" and r["gamma"] == "0.9")
+    fm = write("fm.csv", lambda r: r["model"] == "fm_td2@e2" and r["gamma"] == "0.9")
     merged_out = tmp_path / "merged"
     only = [
         "prediction.py",
@@ -169,12 +169,15 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     summary = list(csv.DictReader(open(merged_out / "summary.csv")))
     assert {(r["gamma"], r["model"]) for r in summary} == {
         *((g, m) for g in ("0.5", "0.9") for m in ("flow_mle", "gan", "gauss")),
-        ("0.9", "fm_td2"),
+        ("0.9", "fm_td2@e2"),
     }
     assert (merged_out / "metrics_vs_gamma.png").stat().st_size > 0
-    bad = write("bad.csv", lambda r: r["model"] == "fm_td2", value_mc="12345.0")
+    bad = write("bad.csv", lambda r: r["model"] == "fm_td2@e2", value_mc="12345.0")
     monkeypatch.setattr(sys, "argv", [*only, "--merge", bad])
     with pytest.raises(SystemExit, match="cannot compare"):
+        runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
+    monkeypatch.setattr(sys, "argv", [*only, "--tag", "../x"])  # it becomes part of file names
+    with pytest.raises(SystemExit, match="--tag '../x': use letters"):
         runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
     half = write("half.csv", lambda r: r["model"] == "gan" and r["gamma"] == "0.5")
     monkeypatch.setattr(sys, "argv", [*only[:-1], half, "--merge", fm])
