@@ -60,7 +60,12 @@ def load_policy(env: str, policy_dir: Path, frames: int, smoke: bool):
     if not ckpt.exists():
         print(f"training a SAC policy for {env} ({frames} frames) into {policy_dir}", flush=True)
         os.environ.setdefault("TQDM_DISABLE", "1")
-        common.train(cfg)
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # like every Ray task: a sweep beside it keeps its cores
+        try:
+            common.train(cfg)
+        finally:
+            torch.set_num_threads(threads)
     state = torch.load(ckpt, weights_only=False)
     saved = state["fingerprint"]
     cfg.network = saved["network"]  # build the networks the checkpoint holds
