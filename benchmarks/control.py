@@ -11,6 +11,7 @@ with ``--address`` (README: Running on a cluster); each holds its run directory'
     python benchmarks/control.py --envs pendulum --methods sac,gmve --seeds 0,1,2 --workers 2
     python benchmarks/control.py --smoke              # tiny (CI): CSV, table and PNG
     python benchmarks/control.py --address auto --seeds 0,1,2,3,4   # on a running Ray cluster
+    python benchmarks/control.py --evidence --sweep '' --seeds 0,1,2,3,4 --out results/control_ev
 
 Outputs in ``<out>``: ``curves.csv`` (every evaluation of every seed), ``table.csv`` / ``table.md``
 (final return, area under the curve, steps to the env's threshold, 95 % bootstrap intervals
@@ -97,12 +98,22 @@ SHORT = [
     "++gamma_model.ramp_steps=500",
     "gmve.warmup_updates=1000",
 ]
+# ``required``: what the env itself needs whatever the budget (Reacher has no analytic reward
+# for the γ-MVE value); the only overrides of the --evidence protocol.
 ENVS = {
-    "pendulum": dict(frames=6000, threshold=-400.0, overrides=[]),
-    "mountaincar": dict(frames=4000, threshold=0.5, goal=True, overrides=SHORT),
-    "acrobot": dict(frames=4000, threshold=0.0, overrides=SHORT),
-    "reacher": dict(frames=4000, threshold=-10.0, overrides=[*SHORT, "gmve.reward=learned"]),
+    "pendulum": dict(frames=6000, threshold=-400.0, overrides=[], required=[]),
+    "mountaincar": dict(frames=4000, threshold=0.5, goal=True, overrides=SHORT, required=[]),
+    "acrobot": dict(frames=4000, threshold=0.0, overrides=SHORT, required=[]),
+    "reacher": dict(
+        frames=4000,
+        threshold=-10.0,
+        overrides=[*SHORT, "gmve.reward=learned"],
+        required=["gmve.reward=learned"],
+    ),
 }
+# issue 13's evidence protocol (--evidence): every env this many steps, the recipe's own
+# γ-model schedule (burn-in 1,000, ramp 1,000, TD(0) warm-up 2,000), only ``required`` changed
+EVIDENCE_FRAMES = 10_000
 COMMON = [
     "logger.backend=csv",
     "logger.eval_every=500",
@@ -126,9 +137,12 @@ SMOKE = [
 ]
 
 
-def run_overrides(env: str, method: str, seed: int, frames: int, run_dir: Path, smoke: bool):
+def run_overrides(
+    env: str, method: str, seed: int, frames: int, run_dir: Path, smoke: bool, evidence=False
+):
     name, extra = METHODS[method]
-    overrides = [*COMMON, *ENVS[env]["overrides"], *extra, *(SMOKE if smoke else [])]
+    env_overrides = ENVS[env]["required" if evidence else "overrides"]
+    overrides = [*COMMON, *env_overrides, *extra, *(SMOKE if smoke else [])]
     overrides += [
         f"env={env}",
         f"seed={seed}",
@@ -140,7 +154,9 @@ def run_overrides(env: str, method: str, seed: int, frames: int, run_dir: Path, 
     return name, overrides
 
 
-def run_one(env: str, method: str, seed: int, frames: int, run_dir: str, smoke: bool) -> dict:
+def run_one(
+    env: str, method: str, seed: int, frames: int, run_dir: str, smoke: bool, evidence=False
+) -> dict:
     """One recipe run (a Ray task): holds the run directory's lock while it trains — resuming
     from its checkpoint if an earlier attempt left one — and writes curve.csv and summary.json.
     """
@@ -155,7 +171,7 @@ def run_one(env: str, method: str, seed: int, frames: int, run_dir: str, smoke: 
 
     run_dir = Path(run_dir)
     with RunDirLock(run_dir):  # taken before the resume check: no other writer from here on
-        name, overrides = run_overrides(env, method, seed, frames, run_dir, smoke)
+        name, overrides = run_overrides(env, method, seed, frames, run_dir, smoke, evidence)
         with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
             cfg = compose(name, overrides=overrides)
         summary = common.train(cfg, lock=False)
@@ -169,6 +185,25 @@ def run_one(env: str, method: str, seed: int, frames: int, run_dir: str, smoke: 
         summary.update(env=env, method=method, seed=seed, overrides=overrides)
         _write_atomic(run_dir / "summary.json", json.dumps(summary, indent=1))
     return summary
+
+
+def check_same_protocol(run_dir: Path, job: tuple) -> None:
+    """A finished run is reused only if it ran with the overrides this sweep would give it
+    (budget, protocol, method): otherwise two protocols would mix in one table."""
+    env, method, seed, frames, _, smoke, evidence = job
+    _, planned = run_overrides(env, method, seed, frames, run_dir, smoke, evidence)
+    recorded = json.loads((run_dir / "summary.json").read_text()).get("overrides", [])
+    ignore = {"resume=true", f"run_dir={run_dir}"}
+    planned = [o for o in planned if o not in ignore]
+    recorded = [o for o in recorded if o not in ignore and not o.startswith("run_dir=")]
+    if planned != recorded:
+        missing = [o for o in planned if o not in recorded]
+        extra = [o for o in recorded if o not in planned]
+        raise SystemExit(
+            f"{run_dir} finished under other overrides than this sweep gives it (this sweep "
+            f"adds {missing}, the run had {extra}): a different budget or protocol — give this "
+            "sweep its own --out, or delete the run to redo it"
+        )
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -418,6 +453,12 @@ def main(argv=None):
     )
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--frames", type=int, default=None, help="override every env's budget")
+    parser.add_argument(
+        "--evidence",
+        action="store_true",
+        help=f"issue 13's protocol: every env {EVIDENCE_FRAMES:,} steps (or --frames), the "
+        "recipe's own γ-model schedule, only what an env requires overridden (use its own --out)",
+    )
     add_runner_arguments(parser)
     parser.add_argument("--out", default=str(ROOT / "results" / "control"))
     parser.add_argument("--analyse-only", action="store_true")
@@ -447,9 +488,12 @@ def main(argv=None):
     jobs = []
     for seed, env, method in plan:
         run_dir = out / "runs" / env / method / f"seed{seed}"
+        frames = args.frames or (EVIDENCE_FRAMES if args.evidence else ENVS[env]["frames"])
+        job = (env, method, seed, frames, str(run_dir), args.smoke, args.evidence)
         if not (run_dir / "summary.json").exists():
-            frames = args.frames or ENVS[env]["frames"]
-            jobs.append((env, method, seed, frames, str(run_dir), args.smoke))
+            jobs.append(job)
+        elif not args.analyse_only:
+            check_same_protocol(run_dir, job)
     start = time.perf_counter()
     if jobs and not args.analyse_only:
         where = args.address or f"a local Ray instance of {args.workers} CPU(s)"

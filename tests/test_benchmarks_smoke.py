@@ -61,6 +61,32 @@ def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypat
     stamp = summary.stat().st_mtime_ns
     runpy.run_path(str(BENCH / "control.py"), run_name="__main__")  # resumable: nothing to redo
     assert summary.stat().st_mtime_ns == stamp
+    # a finished run is never reused under another budget (two protocols in one table)
+    argv = ["control.py", "--smoke", "--frames", "400", "--out", str(tmp_path)]
+    monkeypatch.setattr(sys, "argv", argv)
+    with pytest.raises(SystemExit, match=r"finished under other overrides .*total_frames=400"):
+        runpy.run_path(str(BENCH / "control.py"), run_name="__main__")
+    assert summary.stat().st_mtime_ns == stamp
+
+
+def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path, monkeypatch):
+    """--evidence: 10,000 steps, the recipe's own γ-model schedule, Reacher's learned reward."""
+    monkeypatch.syspath_prepend(str(BENCH))
+    import control
+
+    _, short = control.run_overrides("reacher", "gmve", 0, 4000, tmp_path, smoke=False)
+    _, ev = control.run_overrides("reacher", "gmve", 0, 10_000, tmp_path, False, evidence=True)
+    assert "gmve.warmup_updates=1000" in short and "gmve.reward=learned" in short
+    assert [o for o in ev if o not in control.COMMON] == [
+        "gmve.reward=learned",
+        "env=reacher",
+        "seed=0",
+        "collector.total_frames=10000",
+        f"run_dir={tmp_path}",
+    ]
+    _, sac = control.run_overrides("acrobot", "sac", 1, 10_000, tmp_path, False, evidence=True)
+    assert not any("gamma_model" in o or "warmup" in o for o in sac)
+    assert control.EVIDENCE_FRAMES == 10_000
 
 
 def test_collector_speed_smoke_times_the_ray_collector_beside_the_local_one(
