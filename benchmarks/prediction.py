@@ -44,7 +44,9 @@ curves against updates and training seconds (evaluation time excluded); ``summar
 (every run) adds the updates, the training time and the ratios to the spline flow's. Knobs kept as options:
 ``--tau-end`` (target rate annealed geometrically from ``--tau``), ``--curriculum-steps``
 (discount curriculum), ``--fm-hidden``/``--fm-steps``/``--fm-method``/``--fm-frequencies``
-(flow matching's field width/depth, integration steps and method, time features).
+(flow matching's field width/depth, integration steps and method, time features; measured
+at γ = 0.99 on 32 starts, ``--fm-hidden 512,512,512`` moved it most: Pendulum EMD 1.74 → 0.64,
+value MSE 7.9e4 → 733, at 4.3× the training time — README, issue 15's third round).
 ``--save-models`` writes each trained module (loads into ``GammaMVEEstimator`` or ``--load``).
 ``--tag @wide`` renames a run's models (``fm_td2@wide``), so that runs of one family with
 different options ``--merge`` into one table.
