@@ -193,9 +193,11 @@ def check_same_protocol(run_dir: Path, job: tuple) -> None:
     env, method, seed, frames, _, smoke, evidence = job
     _, planned = run_overrides(env, method, seed, frames, run_dir, smoke, evidence)
     recorded = json.loads((run_dir / "summary.json").read_text()).get("overrides", [])
-    ignore = {"resume=true", f"run_dir={run_dir}"}
-    planned = [o for o in planned if o not in ignore]
-    recorded = [o for o in recorded if o not in ignore and not o.startswith("run_dir=")]
+
+    def kept(overrides):  # where and whether it resumed say nothing about the protocol
+        return [o for o in overrides if o != "resume=true" and not o.startswith("run_dir=")]
+
+    planned, recorded = kept(planned), kept(recorded)
     if planned != recorded:
         missing = [o for o in planned if o not in recorded]
         extra = [o for o in recorded if o not in planned]
