@@ -15,7 +15,9 @@ with ``--address`` (README: Running on a cluster); each holds its run directory'
 
 Outputs in ``<out>``: ``curves.csv`` (every evaluation of every seed), ``table.csv`` / ``table.md``
 (final return, area under the curve, steps to the env's threshold, 95 % bootstrap intervals
-over seeds) and ``curves.png`` (mean and bootstrap band per method, one panel per env).
+over seeds; ``wall_s``: mean wall time of the runs that were not resumed), ``runs.csv`` (each
+run's frames, wall time and the frame it resumed from) and ``curves.png`` (mean and bootstrap
+band per method, one panel per env).
 """
 
 from __future__ import annotations
@@ -43,47 +45,79 @@ from _stats import (  # noqa: E402
     steps_to_threshold,
 )
 
+# The paper's γ-MVE setting (H-step value, one γ-model sample per target), the recipe's default
+# until issue 13's fourth round; every sweep method defined against it pins it (``_paper``), so
+# the tables of those rounds rerun unchanged under today's defaults (STEVE's weights, M = 4).
+PAPER = ["gmve.horizon_weighting=none", "gmve.num_samples=1"]
+
+
+def _paper(*overrides: str) -> list[str]:
+    """``overrides`` on top of :data:`PAPER`; a key set in both is the method's, and appears once
+    in the overrides a run records."""
+    keys = {o.split("=", 1)[0] for o in overrides}
+    return [*(o for o in PAPER if o.split("=", 1)[0] not in keys), *overrides]
+
+
 # method -> (recipe config, overrides)
 METHODS = {
     "sac": ("sac", []),
     "mve": ("sac_gmve", ["+preset=mve"]),
-    "gmve": ("sac_gmve", []),  # the paper's setting: model γ 0.8, γ̃ 0.99, H = 1
-    "gmve_g0.5": ("sac_gmve", ["gmve.model_gamma=0.5"]),
-    "gmve_g0.95": ("sac_gmve", ["gmve.model_gamma=0.95"]),
-    "gmve_h3": ("sac_gmve", ["gmve.horizon=3"]),
-    "gmve_fm": ("sac_gmve", ["gamma_model=flow_matching"]),  # TD²-CFM γ-model
+    # the recipe's defaults: model γ 0.8, γ̃ 0.99, H = 1, STEVE's weights over M = 4 rollouts
+    "gmve": ("sac_gmve", []),
+    "gmve_paper": ("sac_gmve", PAPER),  # the paper's setting: H-step value, M = 1
+    "gmve_g0.5": ("sac_gmve", _paper("gmve.model_gamma=0.5")),
+    "gmve_g0.95": ("sac_gmve", _paper("gmve.model_gamma=0.95")),
+    "gmve_h3": ("sac_gmve", _paper("gmve.horizon=3")),
+    "gmve_fm": ("sac_gmve", _paper("gamma_model=flow_matching")),  # TD²-CFM γ-model
     # faster target network for the γ-model: generative TD propagates once per ~1/τ updates
-    "gmve_tau0.05": ("sac_gmve", ["gamma_model.tau=0.05"]),
-    "gmve_m8": ("sac_gmve", ["gmve.num_samples=8"]),  # 8 γ-model samples per target
+    "gmve_tau0.05": ("sac_gmve", _paper("gamma_model.tau=0.05")),
+    "gmve_m8": ("sac_gmve", _paper("gmve.num_samples=8")),  # 8 γ-model samples per target
     # fix candidates: TD(0) mixed out linearly over 2,000 updates after the warm-up (a ramp,
     # not a step), alone and with 8 γ-model samples per target
-    "gmve_ramp": ("sac_gmve", ["gmve.switch_on_updates=2000"]),
-    "gmve_m8_ramp": ("sac_gmve", ["gmve.switch_on_updates=2000", "gmve.num_samples=8"]),
-    "gmve_oracle_ramp": ("sac_gmve", ["gamma_model=simulator", "gmve.switch_on_updates=2000"]),
+    "gmve_ramp": ("sac_gmve", _paper("gmve.switch_on_updates=2000")),
+    "gmve_m8_ramp": ("sac_gmve", _paper("gmve.switch_on_updates=2000", "gmve.num_samples=8")),
+    "gmve_oracle_ramp": (
+        "sac_gmve",
+        _paper("gamma_model=simulator", "gmve.switch_on_updates=2000"),
+    ),
     # STEVE-style inverse-variance weights over the TD(0) and γ-MVE candidates, per transition
     # (variances over 4 rollouts × 2 target critics), after the warm-up and from the first update
-    "gmve_steve": ("sac_gmve", ["gmve.horizon_weighting=inverse_variance", "gmve.num_samples=4"]),
+    "gmve_steve": (
+        "sac_gmve",
+        _paper("gmve.horizon_weighting=inverse_variance", "gmve.num_samples=4"),
+    ),
     "gmve_steve_now": (
         "sac_gmve",
-        ["gmve.horizon_weighting=inverse_variance", "gmve.num_samples=4", "gmve.warmup_updates=0"],
+        _paper(
+            "gmve.horizon_weighting=inverse_variance", "gmve.num_samples=4", "gmve.warmup_updates=0"
+        ),
     ),
     # the control for STEVE: TD(0) with V(s') averaged over the same 4 next actions, no model
     "gmve_td0_m4": ("sac_gmve", ["gmve.horizon_weighting=[1.0,0.0]", "gmve.num_samples=4"]),
     # MVE's mean over horizons (Feinberg et al. 2018): at H = 1, ½ TD(0) + ½ γ-MVE, same a'
-    "gmve_mean": ("sac_gmve", ["gmve.horizon_weighting=mean"]),
+    "gmve_mean": ("sac_gmve", _paper("gmve.horizon_weighting=mean")),
     # next candidates (round 3's reading): the 4-action averaging that helps Pendulum with
     # (part of) the γ-model that helps Acrobot
-    "gmve_mean_m4": ("sac_gmve", ["gmve.horizon_weighting=mean", "gmve.num_samples=4"]),
+    "gmve_mean_m4": ("sac_gmve", _paper("gmve.horizon_weighting=mean", "gmve.num_samples=4")),
     "gmve_w75_m4": ("sac_gmve", ["gmve.horizon_weighting=[0.75,0.25]", "gmve.num_samples=4"]),
+    # the expansion's correction to TD(0) kept in proportion to how far it stands out of its
+    # Monte-Carlo noise, per transition (β = max(0, 1 - (s²/M) / d̄²), 4 rollouts; round 5)
+    "gmve_shrink": ("sac_gmve", ["gmve.horizon_weighting=shrinkage", "gmve.num_samples=4"]),
+    # the paper's squared critic loss (Algorithm 3: ½(Q - y)²) instead of TorchRL's Huber, whose
+    # ±1 gradients fit a noisy target's median, not the mean Theorem 2 gives (issue 13, round 5)
+    "sac_l2": ("sac", ["optim.loss_function=l2"]),
+    "gmve_l2": ("sac_gmve", ["optim.loss_function=l2"]),
+    "gmve_paper_l2": ("sac_gmve", [*PAPER, "optim.loss_function=l2"]),
+    "gmve_oracle_l2": ("sac_gmve", _paper("gamma_model=simulator", "optim.loss_function=l2")),
     # gmve, plus the learned-vs-oracle target diagnostic on logged steps (same training)
-    "gmve_diag": ("sac_gmve", ["gmve.oracle_diagnostic=true"]),
+    "gmve_diag": ("sac_gmve", _paper("gmve.oracle_diagnostic=true")),
     # the oracle γ-model (exact samples by simulation under the live actor; issue 13)
-    "gmve_oracle": ("sac_gmve", ["gamma_model=simulator"]),
-    "gmve_oracle_m8": ("sac_gmve", ["gamma_model=simulator", "gmve.num_samples=8"]),
+    "gmve_oracle": ("sac_gmve", _paper("gamma_model=simulator")),
+    "gmve_oracle_m8": ("sac_gmve", _paper("gamma_model=simulator", "gmve.num_samples=8")),
     # ... with γ-MVE targets from the first update (no TD(0) warm-up, no abrupt switch-on)
     "gmve_oracle_m8_now": (
         "sac_gmve",
-        ["gamma_model=simulator", "gmve.num_samples=8", "gmve.warmup_updates=0"],
+        _paper("gamma_model=simulator", "gmve.num_samples=8", "gmve.warmup_updates=0"),
     ),
 }
 # env -> frames budget, threshold for "steps to threshold" (on the evaluation return, or with
@@ -242,17 +276,30 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows, table = [], []
+    rows, table, runs = [], [], []
     fig, axes = plt.subplots(1, len(envs), figsize=(4.5 * len(envs), 3.6), squeeze=False)
     for ax, env in zip(axes[0], envs, strict=True):
         threshold, on_goal = ENVS[env]["threshold"], ENVS[env].get("goal", False)
         found = {}
         for method in methods:
-            curves, goals, frames = [], [], None
+            curves, goals, frames, walls = [], [], None, []
             for seed in seeds:
                 run_dir = out / "runs" / env / method / f"seed{seed}"
                 if not (run_dir / "summary.json").exists():
                     continue
+                summary = json.loads((run_dir / "summary.json").read_text())
+                runs.append(
+                    dict(
+                        env=env,
+                        method=method,
+                        seed=seed,
+                        frames=summary["frames"],
+                        wall_time_s=summary["wall_time_s"],
+                        resumed_from_frames=summary["resumed_from_frames"],
+                    )
+                )
+                if not summary["resumed_from_frames"]:  # a resumed run timed only its rest
+                    walls.append(summary["wall_time_s"])
                 f, r, g = read_curve(run_dir)
                 frames = f if frames is None else frames
                 if f != frames:
@@ -264,9 +311,9 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
                     for a, b, c in zip(f, r, g, strict=True)
                 ]
             if curves:
-                found[method] = (frames, np.array(curves), np.array(goals))
+                found[method] = (frames, np.array(curves), np.array(goals), walls)
         base = found.get(baseline)
-        for method, (frames, curves, goals) in found.items():
+        for method, (frames, curves, goals, walls) in found.items():
             mean, lo, hi = bootstrap_ci(curves)
             ax.plot(frames, mean, label=f"{method} ({len(curves)} seeds)")
             ax.fill_between(frames, lo, hi, alpha=0.2)
@@ -319,6 +366,10 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
                     auc_iqm_hi=float(iqm[2]),
                     baseline=baseline,
                     **{k: float(v) for k, v in vs.items()},
+                    # mean wall time of the seeds that ran in one go (as recorded: what else
+                    # ran on the machine is the sweep's to say), and how many those were
+                    wall_s=float(np.mean(walls)) if walls else np.nan,
+                    wall_s_runs=len(walls),
                 )
             )
         if not on_goal:
@@ -332,6 +383,7 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
     plt.close(fig)
     if rows:
         _write_csv(out / "curves.csv", rows)
+        _write_csv(out / "runs.csv", runs)
     if table:
         _write_csv(out / "table.csv", table)
         (out / "table.md").write_text(table_markdown(table))

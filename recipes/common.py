@@ -42,7 +42,7 @@ from torchrl_gamma import (
     RewardModelLoss,
 )
 from torchrl_gamma.envs import ENVIRONMENTS, WorkerEnv, make_env, reward_module_for
-from torchrl_gamma.functional.horizon_weights import check_horizon_weighting
+from torchrl_gamma.functional.horizon_weights import SAMPLED_WEIGHTINGS, check_horizon_weighting
 from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
 from torchrl_gamma.validation import DYNAMICS, SimulatorGammaModel
 
@@ -63,6 +63,12 @@ class CheckpointError(RuntimeError):
 
 
 # ----------------------------------------------------------------------------- config
+# the critic's regression loss (TorchRL's SACLoss ``loss_function``): l2 is the paper's
+# ½(Q - y)², whose minimiser is the mean of the target; smooth_l1 (Huber, δ = 1; TorchRL's
+# default) has a gradient of ±1 once |Q - y| > 1 and so regresses towards the target's median
+CRITIC_LOSSES = ("l2", "smooth_l1", "l1")
+
+
 def validate_config(cfg: DictConfig) -> None:
     """Fail fast, with the fix, on settings that cannot work."""
     if cfg.env.name not in ENVIRONMENTS:
@@ -92,6 +98,11 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if cfg.optim.utd_ratio <= 0:
         raise ConfigError(f"optim.utd_ratio must be > 0, got {cfg.optim.utd_ratio}")
+    if cfg.optim.loss_function not in CRITIC_LOSSES:
+        raise ConfigError(
+            f"optim.loss_function must be one of {list(CRITIC_LOSSES)}, got "
+            f"{cfg.optim.loss_function!r} (l2: the paper's ½(Q - y)²)"
+        )
     if cfg.value_target == "gmve":
         g, gt = cfg.gmve.model_gamma, cfg.optim.gamma
         if not 0 <= g <= gt < 1:
@@ -132,9 +143,9 @@ def validate_config(cfg: DictConfig) -> None:
                 f"gmve.horizon_weighting: {err} (e.g. gmve.horizon_weighting=mean, or "
                 "gmve.horizon_weighting=[0.5,0.5] at gmve.horizon=1)"
             ) from None
-        if weighting == "inverse_variance" and cfg.gmve.num_samples < 2:
+        if weighting in SAMPLED_WEIGHTINGS and cfg.gmve.num_samples < 2:
             raise ConfigError(
-                "gmve.horizon_weighting=inverse_variance estimates variances from the γ-model's "
+                f"gmve.horizon_weighting={weighting} estimates variances from the γ-model's "
                 f"rollouts: set gmve.num_samples >= 2 (got {cfg.gmve.num_samples})"
             )
         oracle_users = {
@@ -208,6 +219,7 @@ def make_sac(env, cfg: DictConfig, device) -> tuple[SACLoss, ProbabilisticActor]
         num_qvalue_nets=2,
         action_spec=act_spec,
         alpha_init=cfg.optim.alpha_init,
+        loss_function=cfg.optim.loss_function,
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=cfg.optim.gamma)
     return loss.to(device), actor

@@ -35,7 +35,12 @@ CASES = {
     "gmve_gan": ("sac_gmve", ["gamma_model=gan", "gamma_model.num_samples=16"], 3),
 }
 # Every case: γ-MVE targets from the third update on, the γ-model's γ burnt in for 2 updates and ramped over 2.
+# The recipe's defaults when the metrics were recorded, pinned (a case's own overrides come later
+# and win): the γ-MVE value with one sample, TorchRL's Huber critic loss.
 COMMON = [
+    "gmve.horizon_weighting=none",
+    "gmve.num_samples=1",
+    "optim.loss_function=smooth_l1",
     "gmve.warmup_updates=2",
     "gamma_model.burn_in_steps=2",
     "gamma_model.ramp_steps=2",

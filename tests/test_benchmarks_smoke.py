@@ -1,5 +1,6 @@
 """Each benchmark script runs end to end in its tiny smoke mode and prints its table."""
 
+import csv
 import re
 import runpy
 import sys
@@ -57,6 +58,15 @@ def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypat
     assert len(rows) == 1 + 2 * 2 * 3  # 2 methods x 2 seeds x evaluations at 100, 200, 300
     table = (tmp_path / "table.md").read_text()
     assert "| pendulum | sac | 2 |" in table and "| pendulum | gmve | 2 |" in table
+    runs = list(csv.DictReader(open(tmp_path / "runs.csv")))  # every run's wall time
+    assert [(r["method"], r["seed"], r["frames"]) for r in runs] == [
+        (m, s, "300") for m in ("sac", "gmve") for s in "01"
+    ]
+    table_rows = list(csv.DictReader(open(tmp_path / "table.csv")))
+    for row in table_rows:  # the mean over the runs that were not resumed (all of them here)
+        walls = [float(r["wall_time_s"]) for r in runs if r["method"] == row["method"]]
+        assert row["wall_s_runs"] == "2"
+        assert float(row["wall_s"]) == pytest.approx(sum(walls) / 2)
     summary = tmp_path / "runs" / "pendulum" / "sac" / "seed0" / "summary.json"
     stamp = summary.stat().st_mtime_ns
     runpy.run_path(str(BENCH / "control.py"), run_name="__main__")  # resumable: nothing to redo

@@ -1,12 +1,17 @@
-"""Horizon weighting of γ-MVE targets (issue 13): MVE's mean and STEVE's inverse variance."""
+"""Horizon weighting of γ-MVE targets (issue 13): MVE's mean, STEVE's inverse variance, and the
+shrinkage of the expansion's correction towards TD(0)."""
 
 import pytest
 import torch
 from _sac import ACT, OBS, make_sac_loss, reward_module, transitions
 from tensordict.nn import TensorDictModule
 
-from torchrl_gamma import FlowGammaModel, GammaMVEEstimator
-from torchrl_gamma.functional.horizon_weights import combine_horizons, inverse_variance_weights
+from torchrl_gamma import FlowGammaModel, GammaModelModule, GammaMVEEstimator
+from torchrl_gamma.functional.horizon_weights import (
+    combine_horizons,
+    inverse_variance_weights,
+    shrinkage_weight,
+)
 from torchrl_gamma.validation import FiniteMDP
 
 torch.set_num_threads(1)
@@ -146,11 +151,10 @@ def test_inverse_variance_weights_follow_the_candidates_variances():
     torch.testing.assert_close(combined, (w * cands).sum(0))
 
 
-def test_exact_gamma_model_candidates_are_all_unbiased():
-    """With exact γ-model samples and the true value, every candidate's mean is V(s)."""
+def _exact_finite_mdp_estimator(weighting, horizon, m, gt=0.9, g=0.6):
+    """A random 5-state MDP with its exact γ-model and true value (departure rewards)."""
     torch.manual_seed(0)
     mdp = FiniteMDP.random(5, 3, seed=3)
-    gt, g = 0.9, 0.6
     v_true = mdp.values(gt, "departure")
     est = GammaMVEEstimator(
         gamma_model=mdp.gamma_model(g),
@@ -159,10 +163,16 @@ def test_exact_gamma_model_candidates_are_all_unbiased():
         reward_network=mdp.reward_module("departure"),
         gamma=gt,
         model_gamma=g,
-        horizon=3,
-        num_samples=4,
-        horizon_weighting="mean",
+        horizon=horizon,
+        num_samples=m,
+        horizon_weighting=weighting,
     )
+    return mdp, v_true, est
+
+
+def test_exact_gamma_model_candidates_are_all_unbiased():
+    """With exact γ-model samples and the true value, every candidate's mean is V(s)."""
+    mdp, v_true, est = _exact_finite_mdp_estimator("mean", horizon=3, m=4)
     rows = 400
     states = torch.arange(5).repeat_interleave(rows)
     cands = est.horizon_candidates(mdp.one_hot(states))[0].double().reshape(4, 5, rows)
@@ -187,6 +197,81 @@ def test_inverse_variance_needs_two_samples():
         _sac_estimator("inverse_variance", m=1)
     with pytest.raises(ValueError, match="horizon_weighting must be one of"):
         _sac_estimator("steve")
+
+
+# ------------------------------------------------------------- shrinkage
+def test_shrinkage_weight_formula_and_limits():
+    d = torch.tensor([[1.0, 3.0, 2.0, 2.0], [0.5, -0.5, 0.5, -0.5], [2.0, 2.0, 2.0, 2.0]])
+    beta = shrinkage_weight(d, dim=1)
+    mean, var = d.mean(1), d.var(1)  # unbiased
+    expected = (1 - (var / 4) / mean**2).clamp_min(0)
+    expected[1] = 0.0  # mean 0: all noise
+    torch.testing.assert_close(beta, expected)
+    assert beta[0] == 1 - (2 / 3 / 4) / 4 and beta[1] == 0 and beta[2] == 1  # exact limits
+    # within its own noise (mean² ≤ var / M): dropped entirely, never negative
+    assert shrinkage_weight(torch.tensor([1.0, -0.6, 0.2, -0.2])) == 0
+    with pytest.raises(ValueError, match="needs M >= 2 samples along dim 0, got 1"):
+        shrinkage_weight(torch.ones(1, 3))
+    with pytest.raises(ValueError, match="differences must be finite"):
+        shrinkage_weight(torch.tensor([1.0, float("nan")]))
+
+
+class _Shifted(GammaModelModule):
+    """Every rollout lands at the same state, s + 0.5: a γ-model without sampling noise."""
+
+    def sample(self, observation, action, num_samples=None):
+        out = observation + 0.5
+        return out if num_samples is None else out.expand(num_samples, *out.shape)
+
+
+def test_shrinkage_keeps_a_noiseless_correction_whole():
+    """Deterministic actor and value, and rollouts that all agree: the correction V̂_H - V̂_0
+    has no noise, so shrinkage returns V̂_H exactly (β = 1), and STEVE's weights, which see
+    zero variance in both candidates, split them equally instead."""
+    obs = transitions()["next", "observation"]
+    est = _deterministic_estimator("shrinkage", horizon=1)
+    est.__dict__["gamma_model"] = _Shifted(OBS, ACT)
+    cands, var, combined = est.horizon_candidates(obs)
+    assert torch.equal(var, torch.zeros_like(var)) and (cands[1] != cands[0]).all()
+    assert torch.equal(combined, cands[1])
+    assert torch.equal(est.last_horizon_weights, torch.tensor([0.0, 1.0]))
+
+
+def test_shrinkage_combines_the_paired_rollout_differences():
+    """Same draws as the plain estimator: the target is V̂_0 + β (V̂_H - V̂_0), β from the M
+    per-rollout differences of the value network's own values (not the ensemble)."""
+    obs = transitions()["next", "observation"]
+    _, mean = _sac_estimator("mean", horizon=2)
+    _, shrink = _sac_estimator("shrinkage", horizon=2)
+    torch.manual_seed(3)
+    cands, var, _ = mean.horizon_candidates(obs)
+    torch.manual_seed(3)
+    cands2, var2, combined = shrink.horizon_candidates(obs)
+    torch.testing.assert_close(cands2, cands, rtol=0, atol=0)
+    gap = cands[-1] - cands[0]
+    beta = (combined - cands[0]) / gap
+    assert ((beta >= -1e-5) & (beta <= 1 + 1e-5)).all()
+    assert (beta < 0.99).any() and (beta > 1e-3).any()  # neither all TD(0) nor all V̂_H
+    w = shrink.last_horizon_weights
+    torch.testing.assert_close(w[1], torch.tensor(0.0))  # the middle candidate is unused
+    torch.testing.assert_close(w[2], beta.mean(), rtol=1e-4, atol=1e-4)
+
+
+def test_shrinkage_of_a_pure_noise_correction_is_td0():
+    """A γ-model that lands where TD(0) already points: with the true value of a finite MDP and
+    exact γ-model samples, every candidate's mean is V(s), so the corrections are mostly noise
+    and shrinkage returns V̂_0 for most states — and V̂_0 exactly wherever β = 0."""
+    mdp, _, est = _exact_finite_mdp_estimator("shrinkage", horizon=1, m=8)
+    states = mdp.one_hot(torch.arange(5).repeat_interleave(200))
+    cands, _, combined = est.horizon_candidates(states)
+    dropped = combined == cands[0]
+    assert dropped.float().mean() > 0.5  # an unbiased correction rarely stands out of its noise
+    assert torch.equal(combined[dropped], cands[0][dropped])
+
+
+def test_shrinkage_needs_two_samples():
+    with pytest.raises(ValueError, match="'shrinkage' estimates variances from the M rollouts"):
+        _sac_estimator("shrinkage", m=1)
 
 
 # ------------------------------------------------------------- fixed weights

@@ -118,10 +118,12 @@ def test_switch_on_ramps_the_td0_weight_down_after_the_warmup():
     assert seen == [(0, 0.0)] * 3 + [(1, 0.75), (1, 0.5), (1, 0.25), (1, 0.0), (1, 0.0), (1, 0.0)]
 
 
-def test_inverse_variance_weighting_trains_and_logs_its_weights(tmp_path):
-    """gmve.horizon_weighting=inverse_variance: STEVE weights over horizons 0..H, logged."""
+@pytest.mark.parametrize("weighting", ["inverse_variance", "shrinkage"])
+def test_sampled_weightings_train_and_log_their_weights(weighting, tmp_path):
+    """gmve.horizon_weighting=inverse_variance (STEVE's weights over horizons 0..H) and
+    shrinkage (TD(0) + β × the expansion's correction): trained, weights logged."""
     cfg = config(
-        overrides=["gmve.horizon_weighting=inverse_variance", "gmve.num_samples=2"],
+        overrides=[f"gmve.horizon_weighting={weighting}", "gmve.num_samples=2"],
         run_dir=tmp_path,
     )
     summary = common.train(cfg)
@@ -270,9 +272,14 @@ def test_resume_without_checkpoint_raises(tmp_path):
         (["gmve.horizon_weighting=[0.5,0.6]"], r"gmve.horizon_weighting: .* must sum to 1"),
         (["gmve.horizon_weighting=[1.0]"], r"horizon \+ 1 = 2, got 1"),
         (
-            ["gmve.horizon_weighting=inverse_variance"],
+            ["gmve.horizon_weighting=inverse_variance", "gmve.num_samples=1"],
             r"set gmve.num_samples >= 2 \(got 1\)",
         ),
+        (
+            ["gmve.horizon_weighting=shrinkage", "gmve.num_samples=1"],
+            r"horizon_weighting=shrinkage estimates variances .* >= 2 \(got 1\)",
+        ),
+        (["optim.loss_function=huber"], r"optim.loss_function must be one of \['l2', "),
         (
             ["env=reacher", "gmve.reward=learned", "gamma_model=simulator"],
             r"gamma_model=simulator needs a batched simulator of the env; env 'reacher'",
@@ -286,6 +293,35 @@ def test_resume_without_checkpoint_raises(tmp_path):
 def test_config_validation(overrides, match, tmp_path):
     with pytest.raises(common.ConfigError, match=match):
         common.validate_config(config(overrides=overrides, run_dir=tmp_path))
+
+
+@pytest.mark.parametrize("loss_function", ["l2", "smooth_l1"])
+def test_critic_loss_function(loss_function):
+    """optim.loss_function reaches SACLoss: with l2 the critic loss is the paper's ½(Q - y)²
+    (summed over the two critics, mean over the batch) and its gradient grows with the target
+    error; with smooth_l1 (Huber, δ = 1) the gradient is the same for targets 10× further
+    away once every |Q - y| > 1, the sign-only regression that fits a noisy target's median."""
+    from torchrl_gamma.envs import make_env
+
+    torch.manual_seed(0)
+    cfg = config(name="sac", overrides=[f"optim.loss_function={loss_function}"], flow=False)
+    env = make_env("pendulum", seed=0)
+    loss = common.build_parts(cfg, env, torch.device("cpu")).sac_loss
+    batch = env.rollout(32, break_when_any_done=False)
+    bias = loss.qvalue_network_params["module", "4", "bias"]  # the critics' output bias
+    grads, values = [], []
+    for scale in (1.0, 10.0):
+        b = batch.clone()
+        b["next", "reward"] = b["next", "reward"] * scale - 5.0  # every |Q - y| > 1
+        torch.manual_seed(1)  # the same a' ~ π(s') for both
+        out = loss(b)
+        grads.append(torch.autograd.grad(out["loss_qvalue"], bias)[0])
+        values.append(out["loss_qvalue"].detach())
+    if loss_function == "l2":
+        assert grads[1].abs().min() > 5 * grads[0].abs().max()
+    else:  # ±1 per sample and critic: the target's size is invisible to the critic
+        torch.testing.assert_close(grads[0], grads[1])
+    assert values[1] > values[0]
 
 
 @pytest.mark.parametrize("clamp", [True, False])

@@ -37,6 +37,9 @@ optim:
   gamma: 0.99             # value discount γ̃
   tau: 0.005              # target critics' Polyak rate
   alpha_init: 1.0
+  loss_function: smooth_l1  # critic regression: l2 (the paper's ½(Q - y)²: fits the target's
+                          # mean) | smooth_l1 (TorchRL's default, Huber δ = 1: ±1 gradients once
+                          # |Q - y| > 1, towards the median) | l1
 
 network:
   hidden_sizes: [256, 256]
@@ -44,15 +47,22 @@ network:
 gmve:
   model_gamma: 0.8        # γ of the γ-model (paper's control setting)
   horizon: 1              # H
-  num_samples: 1          # M rollouts per next state
+  num_samples: 4          # M rollouts per next state (the paper: 1; 4 for the weighting below)
   reward: analytic        # analytic (the env's known reward) | learned (RewardModel)
   reward_convention: departure
   reward_lr: 1.0e-3
   warmup_updates: 2000    # TD(0) targets until the γ-model has had this many updates
   switch_on_updates: 0    # then mix TD(0) out linearly over this many updates (0: at once)
-  horizon_weighting: none # none: the H-step γ-MVE value | mean: mean of horizons 0..H (MVE) |
+  # Default chosen by measurement (issue 13, README "Evidence"): STEVE's weights were the only
+  # setting at or above SAC's mean AUC on both Pendulum and Acrobot over 5 seeds. The paper's
+  # setting is horizon_weighting=none num_samples=1 (benchmarks/control.py: gmve_paper).
+  horizon_weighting: inverse_variance
+                          # none: the H-step γ-MVE value | mean: mean of horizons 0..H (MVE) |
                           # inverse_variance: STEVE's per-transition 1/variance weights over
                           # horizons 0..H (needs num_samples >= 2; logs gmve/weight_h<h>) |
+                          # shrinkage: V̂_0 + β (V̂_H - V̂_0) per transition, β = max(0, 1 -
+                          # (s²/M) / d̄²) over the M paired rollout differences (needs
+                          # num_samples >= 2; logs gmve/weight_h<h>) |
                           # [w0,...,wH]: fixed convex weights over horizons 0..H ([1,0]: TD(0)
                           # with V(s') averaged over the M rollouts' next actions)
   clamp_to_observation_spec: true  # project γ-model samples into the env's observation box

@@ -16,6 +16,7 @@ from torchrl_gamma.functional.horizon_weights import (
     HORIZON_WEIGHTINGS,
     combine_horizons,
     inverse_variance_weights,
+    shrinkage_weight,
 )
 from torchrl_gamma.functional.rollout_weights import (
     negative_binomial_pmf,
@@ -42,6 +43,7 @@ __all__ = [
     "HORIZON_WEIGHTINGS",
     "combine_horizons",
     "inverse_variance_weights",
+    "shrinkage_weight",
     "bootstrap_weight",
     "bootstrapped_log_prob",
     "gaussian_log_prob",

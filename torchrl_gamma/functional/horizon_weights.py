@@ -1,4 +1,5 @@
-"""Combining value targets of several horizons: uniform (MVE) and inverse-variance (STEVE)."""
+"""Combining value targets of several horizons: uniform (MVE), inverse-variance (STEVE), and
+shrinkage of the expansion's correction towards TD(0) by its signal-to-noise ratio."""
 
 from __future__ import annotations
 
@@ -6,12 +7,16 @@ import torch
 
 __all__ = [
     "HORIZON_WEIGHTINGS",
+    "SAMPLED_WEIGHTINGS",
     "check_horizon_weighting",
     "combine_horizons",
     "inverse_variance_weights",
+    "shrinkage_weight",
 ]
 
-HORIZON_WEIGHTINGS = ("none", "mean", "inverse_variance")
+HORIZON_WEIGHTINGS = ("none", "mean", "inverse_variance", "shrinkage")
+# the weightings that estimate variances from the γ-model's M rollouts (need M >= 2)
+SAMPLED_WEIGHTINGS = ("inverse_variance", "shrinkage")
 
 
 def check_horizon_weighting(weighting, horizon: int | None = None):
@@ -79,6 +84,44 @@ def inverse_variance_weights(variances: torch.Tensor, dim: int = 0) -> torch.Ten
     any_exact = exact.any(dim, keepdim=True)
     exact_w = exact.to(variances.dtype) / exact.sum(dim, keepdim=True).clamp_min(1)
     return torch.where(any_exact, exact_w, weights)
+
+
+def shrinkage_weight(differences: torch.Tensor, dim: int = 0) -> torch.Tensor:
+    r"""How much of a noisy correction to keep: the positive-part plug-in of the MSE-optimal
+    shrinkage factor, from M paired samples :math:`d_1, …, d_M` of the correction along ``dim``.
+
+    .. math:: \beta = \max\Big(0,\ 1 - \frac{s_d^2 / M}{\bar d^{\,2}}\Big)
+
+    with :math:`\bar d` their mean and :math:`s_d^2` their unbiased variance. Among
+    :math:`\beta \bar d`, the squared error :math:`E[(\beta \bar d - \mu)^2]` is least at
+    :math:`\beta^* = \mu^2 / (\mu^2 + \sigma^2 / M)`; :math:`\bar d^{\,2} - s_d^2/M` is an
+    unbiased estimate of :math:`\mu^2`, which gives the formula. A correction within its own
+    Monte-Carlo noise (:math:`\bar d^{\,2} \le s_d^2 / M`, or :math:`\bar d = 0`) is dropped
+    (β = 0), one with no noise is kept whole (β = 1).
+
+    Args:
+        differences: ``[..., M, ...]`` paired samples of the correction (M >= 2 along ``dim``).
+        dim: the samples' dimension.
+
+    Returns:
+        ``β`` in [0, 1], ``differences``' shape without ``dim``.
+
+    Example:
+        >>> shrinkage_weight(torch.tensor([1.0, 3.0]))  # mean 2, s² = 2: 1 - (2/2)/4
+        tensor(0.7500)
+        >>> shrinkage_weight(torch.tensor([[1.0, -1.0], [2.0, 2.0]]), dim=1)
+        tensor([0., 1.])
+    """
+    m = differences.shape[dim]
+    if m < 2:
+        raise ValueError(f"shrinkage needs M >= 2 samples along dim {dim}, got {m}")
+    if not torch.isfinite(differences).all():
+        raise ValueError("differences must be finite")
+    mean_sq = differences.mean(dim).square()
+    noise = differences.var(dim) / m  # the variance of the mean
+    keep = mean_sq > noise
+    beta = 1.0 - noise / mean_sq.masked_fill(~keep, 1.0)
+    return torch.where(keep, beta, torch.zeros_like(beta))
 
 
 def combine_horizons(

@@ -16,9 +16,11 @@ from torchrl.objectives.value import TD0Estimator
 from torchrl_gamma._checks import check_discounts, check_nonneg_int, check_positive_int
 from torchrl_gamma.functional.gmve import CONVENTIONS, gamma_mve_value
 from torchrl_gamma.functional.horizon_weights import (
+    SAMPLED_WEIGHTINGS,
     check_horizon_weighting,
     combine_horizons,
     inverse_variance_weights,
+    shrinkage_weight,
 )
 from torchrl_gamma.modules.base import GammaModelModule
 from torchrl_gamma.modules.rollout import gamma_rollout
@@ -95,6 +97,14 @@ class GammaMVEEstimator(TD0Estimator):
               when the value network writes ``value_ensemble`` ``[*B, K]`` (SAC's target
               critics through :meth:`from_sac_loss`), the K ensemble members. A candidate of
               zero variance takes all the weight. Needs ``num_samples >= 2``;
+            * ``"shrinkage"``: :math:`\hat V_0 + \beta (\hat V_H - \hat V_0)`, per
+              transition, the expansion's correction to TD(0) kept in proportion to how far
+              it stands out of its own Monte-Carlo noise:
+              :math:`\beta = \max(0, 1 - (s_d^2/M) / \bar d^{\,2})` over the M paired
+              rollout differences :math:`d_m = \hat V_H^{(m)} - \hat V_0^{(m)}`
+              (:func:`~torchrl_gamma.functional.shrinkage_weight`). A correction that is all
+              noise gives TD(0) (averaged over the M next actions); one without noise gives
+              :math:`\hat V_H`. Needs ``num_samples >= 2``;
             * fixed weights ``(w_0, …, w_H)`` (non-negative, summing to 1):
               :math:`\sum_h w_h \hat V_h` — e.g. ``(1, 0)``: TD(0) with V(s') averaged over
               the M rollouts' next actions (the control for what the γ-model adds);
@@ -212,10 +222,10 @@ class GammaMVEEstimator(TD0Estimator):
         self.__dict__["_td0_weight"] = float(value)
 
     def _check_samples_for_weighting(self) -> None:
-        if self.horizon_weighting == "inverse_variance" and self.num_samples < 2:
+        if self.horizon_weighting in SAMPLED_WEIGHTINGS and self.num_samples < 2:
             raise ValueError(
-                f"horizon_weighting='inverse_variance' estimates each horizon's variance from "
-                f"the M rollouts, so it needs num_samples >= 2, got {self.num_samples}"
+                f"horizon_weighting={self.horizon_weighting!r} estimates variances from the M "
+                f"rollouts, so it needs num_samples >= 2, got {self.num_samples}"
             )
 
     @staticmethod
@@ -508,6 +518,11 @@ class GammaMVEEstimator(TD0Estimator):
             per_transition = inverse_variance_weights(variances, 0)
             combined = (per_transition * candidates).sum(0)  # = combine_horizons(...)
             weights = per_transition.flatten(1).mean(1)
+        elif self.horizon_weighting == "shrinkage":  # V̂_0 + β (V̂_H - V̂_0), per transition
+            beta = shrinkage_weight(per_sample[-1, 0] - per_sample[0, 0], dim=0)  # [*B]
+            combined = (1 - beta) * candidates[0] + beta * candidates[-1]  # β ∈ {0, 1}: exact
+            weights = torch.zeros(horizon + 1, dtype=candidates.dtype, device=candidates.device)
+            weights[0], weights[-1] = 1 - beta.mean(), beta.mean()
         elif self.horizon_weighting == "mean":
             combined = candidates.mean(0)
             weights = torch.full((horizon + 1,), 1 / (horizon + 1), dtype=candidates.dtype)
