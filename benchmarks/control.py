@@ -437,6 +437,8 @@ LOGGED = {
     "gmve_diag": ("gmve_diag", DIAGNOSTICS, "diagnostic", "learned γ-MVE target − oracle's"),
     # STEVE's mean weight on each horizon's candidate (h0: TD(0), h1: the γ-MVE expansion)
     "gmve_steve": ("gmve", ("weight_h0", "weight_h1"), "steve_weights", "mean horizon weights"),
+    # the shrinkage weighting's mean β (weight_h1) and 1 - β (weight_h0)
+    "gmve_shrink": ("gmve", ("weight_h0", "weight_h1"), "shrink_weights", "mean horizon weights"),
 }
 
 

@@ -40,6 +40,9 @@ sys.path.insert(0, str(ROOT / "recipes"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("RL_WARNINGS", "False")
 
+# The configuration the README's speed tables measure: the paper's γ-MVE value with one sample
+# per target (the recipe's default until issue 13's fifth round); --smoke shrinks it.
+MEASURED = ["gmve.horizon_weighting=none", "gmve.num_samples=1"]
 SMOKE = [
     "network.hidden_sizes=[32,32]",
     "gamma_model.hidden_sizes=[16]",
@@ -186,7 +189,7 @@ def graph_count() -> int:
 
 def recipe_comparison(data, args, modes) -> tuple[list, list]:
     """Rounds of every (recipe, mode) alternating; returns the recipes rows and phase rows."""
-    extra = SMOKE if args.smoke else []
+    extra = [*MEASURED, *(SMOKE if args.smoke else [])]
     recipes = []
     for mode in modes:
         backend = None if mode == "eager" else "inductor"
@@ -240,7 +243,7 @@ def estimator_costs(data, args, modes) -> list[dict]:
     ``compile=true`` compiles it, all interleaved."""
     from _timing import interleaved_ms
 
-    extra = SMOKE if args.smoke else []
+    extra = [*MEASURED, *(SMOKE if args.smoke else [])]
     fns = {}
     for mode in modes:
         for m in (1, 8):
@@ -281,7 +284,7 @@ def flow_bound(data, args, modes) -> list[dict]:
     from _timing import interleaved_ms
     from torch.nn import functional as F
 
-    extra = SMOKE if args.smoke else []
+    extra = [*MEASURED, *(SMOKE if args.smoke else [])]
     fns, recipes = {}, []
     for mode in modes:
         r = Recipe("flow", "sac_gmve", extra, data)
