@@ -67,6 +67,20 @@ def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypat
         walls = [float(r["wall_time_s"]) for r in runs if r["method"] == row["method"]]
         assert row["wall_s_runs"] == "2"
         assert float(row["wall_s"]) == pytest.approx(sum(walls) / 2)
+    # the γ-MVE correction of the finished γ-MVE runs, from their checkpoints
+    import gmve_correction
+
+    argv = ["--runs", str(tmp_path / "runs"), "--envs", "pendulum", "--seeds", "0,1"]
+    argv += ["--methods", "gmve", "--transitions", "16", "--samples", "4", "--out", str(tmp_path)]
+    gmve_correction.main(argv)
+    rows = list(csv.DictReader(open(tmp_path / "correction.csv")))
+    assert [(r["seed"], r["frames"]) for r in rows] == [("0", "300"), ("1", "300")]
+    for r in rows:
+        assert 0 <= float(r["negative"]) <= 1 and 0 <= float(r["beta_m4"]) <= 1
+        assert float(r["abs_correction"]) >= abs(float(r["correction"])) > 0
+        assert float(r["standard_error"]) > 0
+    with pytest.raises(SystemExit, match="not a γ-MVE run"):
+        gmve_correction.main([*argv[:6], "--methods", "sac", *argv[8:]])
     summary = tmp_path / "runs" / "pendulum" / "sac" / "seed0" / "summary.json"
     stamp = summary.stat().st_mtime_ns
     runpy.run_path(str(BENCH / "control.py"), run_name="__main__")  # resumable: nothing to redo

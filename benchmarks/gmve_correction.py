@@ -1,0 +1,123 @@
+"""What the γ-MVE expansion changes in the target, at the end of training, per env and seed.
+
+For each finished run of ``benchmarks/control.py`` (its run directory, with the checkpoint the
+recipe wrote), the recipe's parts are rebuilt and restored, ``--transitions`` transitions are
+drawn from the run's own replay buffer, and with ``--samples`` γ-model rollouts per next state
+the estimator's candidates are computed: V̂_0 (TD(0), V(s') averaged over the rollouts' next
+actions) and V̂_H (the γ-MVE expansion). Per transition, the correction
+
+    d̄ = V̂_H - V̂_0,    its standard error s_d / √M,    β = max(0, 1 - (s_d² / M) / d̄²)
+
+(β at M = ``--samples``; ``beta_m4`` recomputes it from the first 4 rollouts, as the
+``shrinkage`` weighting sees it in training). Rows of ``correction.csv``: env, method, seed,
+the critic's mean V̂_0, the mean correction, the fraction of transitions where it is negative,
+its mean absolute size, the mean standard error, and the mean β at M and at 4.
+
+    python benchmarks/gmve_correction.py --runs results/control_13/runs --methods gmve_shrink \
+        --out docs/results/control_13/round5
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+BENCH = Path(__file__).resolve().parent
+ROOT = BENCH.parent
+
+
+def correction_stats(run_dir: Path, transitions: int, samples: int, seed: int = 0) -> dict:
+    """The correction's statistics for one finished run (see the module docstring)."""
+    import torch
+    from hydra import compose, initialize_config_dir
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    sys.path.insert(0, str(ROOT / "recipes"))
+    import common
+
+    from torchrl_gamma.envs import make_env
+    from torchrl_gamma.functional import shrinkage_weight
+
+    summary = json.loads((run_dir / "summary.json").read_text())
+    overrides = [o for o in summary["overrides"] if o != "resume=true"]
+    config = "sac" if summary["method"].startswith("sac") else "sac_gmve"
+    with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
+        cfg = compose(config, overrides=overrides)
+    if cfg.value_target != "gmve" or cfg.gmve.horizon < 1:
+        raise SystemExit(f"{run_dir}: not a γ-MVE run (value_target={cfg.value_target})")
+    state = common.load_checkpoint(run_dir / "checkpoints" / "last.pt", cfg)
+    env = make_env(cfg.env.name, seed=cfg.seed, device="cpu")
+    parts = common.build_parts(cfg, env, torch.device("cpu"))
+    buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.replay_buffer.size), batch_size=transitions)
+    common.restore(parts, buffer, state)
+    est = parts.sac_loss.value_estimator
+    # one rollout per call, ``samples`` calls: each call pairs V̂_0 and V̂_H on the same a'
+    est.horizon, est.num_samples, est.horizon_weighting = cfg.gmve.horizon, 1, "mean"
+    torch.manual_seed(seed)
+    batch = buffer.sample()
+    obs = batch["next", "observation"]
+    with torch.no_grad():  # [H + 1, M, N]
+        per_sample = torch.stack([est.horizon_candidates(obs)[0] for _ in range(samples)], 1)
+    d = per_sample[-1] - per_sample[0]  # paired per-rollout corrections [M, N]
+    mean, sem = d.mean(0), d.std(0) / samples**0.5
+    return dict(
+        env=summary["env"],
+        method=summary["method"],
+        seed=summary["seed"],
+        frames=state["frames"],
+        transitions=transitions,
+        samples=samples,
+        td0_value=float(per_sample[0].mean()),
+        correction=float(mean.mean()),
+        negative=float((mean < 0).float().mean()),
+        abs_correction=float(mean.abs().mean()),
+        standard_error=float(sem.mean()),
+        beta=float(shrinkage_weight(d, 0).mean()),
+        beta_m4=float(shrinkage_weight(d[:4], 0).mean()),
+    )
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", default=str(ROOT / "results" / "control_13" / "runs"))
+    parser.add_argument("--envs", default="pendulum,acrobot")
+    parser.add_argument("--methods", default="gmve_shrink")
+    parser.add_argument("--seeds", default="0,1,2")
+    parser.add_argument("--transitions", type=int, default=2048)
+    parser.add_argument("--samples", type=int, default=32, help="γ-model rollouts per state")
+    parser.add_argument("--out", default=str(ROOT / "results" / "gmve_correction"))
+    args = parser.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    if args.samples < 4:
+        raise SystemExit(f"--samples must be >= 4 (beta_m4 uses the first 4), got {args.samples}")
+    rows = []
+    for env in args.envs.split(","):
+        for method in args.methods.split(","):
+            for seed in args.seeds.split(","):
+                run_dir = Path(args.runs) / env / method / f"seed{seed}"
+                if not (run_dir / "checkpoints" / "last.pt").exists():
+                    raise SystemExit(f"{run_dir}: no finished run with a checkpoint")
+                rows.append(correction_stats(run_dir, args.transitions, args.samples))
+                print(
+                    ", ".join(
+                        f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
+                        for k, v in rows[-1].items()
+                    ),
+                    flush=True,
+                )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "correction.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    print(f"wrote {out / 'correction.csv'}")
+
+
+if __name__ == "__main__":
+    main()
