@@ -268,8 +268,9 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
 
     Per env and method, over seeds (rliable's stratified bootstrap, 95 %): mean final return
     and AUC with intervals, the AUC's IQM, steps to the env's threshold, and against
-    ``baseline`` (when it ran): P(method's AUC > baseline's) and the steps the method's mean
-    curve needs to reach the baseline's mean final return, as a fraction of the baseline's own.
+    ``baseline`` (when it ran), on the seeds both finished (``compared_seeds``): P(method's
+    AUC > baseline's) and the steps the method's mean curve needs to reach the baseline's mean
+    final return, as a fraction of the baseline's own.
     """
     import matplotlib
 
@@ -282,7 +283,7 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
         threshold, on_goal = ENVS[env]["threshold"], ENVS[env].get("goal", False)
         found = {}
         for method in methods:
-            curves, goals, frames, walls = [], [], None, []
+            curves, goals, frames, walls, ran = [], [], None, [], []
             for seed in seeds:
                 run_dir = out / "runs" / env / method / f"seed{seed}"
                 if not (run_dir / "summary.json").exists():
@@ -306,14 +307,15 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
                     raise RuntimeError(f"{run_dir}: evaluation frames {f} differ from {frames}")
                 curves.append(r)
                 goals.append(g)
+                ran.append(seed)
                 rows += [
                     dict(env=env, method=method, seed=seed, frames=a, eval_return=b, goal=c)
                     for a, b, c in zip(f, r, g, strict=True)
                 ]
             if curves:
-                found[method] = (frames, np.array(curves), np.array(goals), walls)
+                found[method] = (frames, np.array(curves), np.array(goals), walls, ran)
         base = found.get(baseline)
-        for method, (frames, curves, goals, walls) in found.items():
+        for method, (frames, curves, goals, walls, ran) in found.items():
             mean, lo, hi = bootstrap_ci(curves)
             ax.plot(frames, mean, label=f"{method} ({len(curves)} seeds)")
             ax.fill_between(frames, lo, hi, alpha=0.2)
@@ -331,13 +333,19 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
             vs.update(
                 steps_to_base_final=np.nan, base_steps_to_final=np.nan, frac_base_steps=np.nan
             )
-            if base is not None and method != baseline and base[0] == frames:
-                base_aucs = area_under_curve(frames, base[1])
-                p = probability_of_improvement_ci(aucs, base_aucs)
+            # against the baseline on the seeds both finished: a sweep in progress must not
+            # compare one method's seeds with another set of the baseline's
+            common = [s for s in ran if base is not None and s in base[4]]
+            if base is not None and method != baseline and base[0] == frames and common:
+                ours_at = [ran.index(s) for s in common]
+                base_curves = base[1][[base[4].index(s) for s in common]]
+                base_aucs = area_under_curve(frames, base_curves)
+                p = probability_of_improvement_ci(aucs[ours_at], base_aucs)
                 vs.update(p_improve=p[0], p_improve_lo=p[1], p_improve_hi=p[2])
-                target = base[1][:, -1].mean()  # the baseline's mean final return
-                ours = steps_to_threshold(frames, curves.mean(0, keepdims=True), target)[0]
-                theirs = steps_to_threshold(frames, base[1].mean(0, keepdims=True), target)[0]
+                target = base_curves[:, -1].mean()  # the baseline's mean final return
+                mine = curves[ours_at].mean(0, keepdims=True)
+                ours = steps_to_threshold(frames, mine, target)[0]
+                theirs = steps_to_threshold(frames, base_curves.mean(0, keepdims=True), target)[0]
                 vs.update(
                     steps_to_base_final=ours,
                     base_steps_to_final=theirs,
@@ -366,6 +374,7 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
                     auc_iqm_hi=float(iqm[2]),
                     baseline=baseline,
                     **{k: float(v) for k, v in vs.items()},
+                    compared_seeds=len(common) if method != baseline else 0,
                     # mean wall time of the seeds that ran in one go (as recorded: what else
                     # ran on the machine is the sweep's to say), and how many those were
                     wall_s=float(np.mean(walls)) if walls else np.nan,

@@ -1,6 +1,7 @@
 """Each benchmark script runs end to end in its tiny smoke mode and prints its table."""
 
 import csv
+import json
 import re
 import runpy
 import sys
@@ -91,6 +92,29 @@ def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypat
     with pytest.raises(SystemExit, match=r"finished under other overrides .*total_frames=400"):
         runpy.run_path(str(BENCH / "control.py"), run_name="__main__")
     assert summary.stat().st_mtime_ns == stamp
+
+
+def test_control_compares_with_the_baseline_on_the_seeds_both_finished(tmp_path, monkeypatch):
+    """A sweep in progress (SAC seeds 0 and 1, γ-MVE seed 0 only): P(AUC > SAC) and the steps to
+    SAC's final return use SAC's seed 0 alone — against both seeds P would be 0.5, not 1."""
+    monkeypatch.syspath_prepend(str(BENCH))
+    import control
+
+    curves = {("sac", 0): [-10.0, -10.0], ("sac", 1): [0.0, 0.0], ("gmve", 0): [-9.0, -5.0]}
+    for (method, seed), returns in curves.items():
+        run = tmp_path / "runs" / "pendulum" / method / f"seed{seed}"
+        run.mkdir(parents=True)
+        rows = "".join(f"{f},{r},\n" for f, r in zip((500, 1000), returns, strict=True))
+        (run / "curve.csv").write_text("frames,eval_return,eval_terminated\n" + rows)
+        summary = dict(frames=1000, wall_time_s=1.0, resumed_from_frames=0)
+        (run / "summary.json").write_text(json.dumps(summary))
+    table = {
+        r["method"]: r for r in control.analyse(tmp_path, ["pendulum"], ["sac", "gmve"], [0, 1])
+    }
+    assert table["gmve"]["compared_seeds"] == 1 and table["sac"]["compared_seeds"] == 0
+    assert table["gmve"]["p_improve"] == 1.0
+    # SAC's seed-0 final return (-10) is reached at 500 steps by γ-MVE (-9), by SAC at 500
+    assert table["gmve"]["steps_to_base_final"] == 500 and table["gmve"]["frac_base_steps"] == 1.0
 
 
 def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path, monkeypatch):
