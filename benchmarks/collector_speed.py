@@ -20,7 +20,6 @@ Reported per env and configuration: steady frames/s (after the first batch), its
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import statistics
 import sys
@@ -29,6 +28,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from _csvio import write_csv  # noqa: E402
+
 os.environ.setdefault("RL_WARNINGS", "False")
 
 CONFIGS = {
@@ -115,11 +117,7 @@ def main(argv=None):
                 )
             )
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "collector_speed.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(out / "collector_speed.csv", rows)
     print(
         f"\n| env | collector | frames/s | × {configs[0]} | start-up (s) |\n|---|---|---|---|---|"
     )

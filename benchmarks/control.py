@@ -36,6 +36,7 @@ import numpy as np
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
 sys.path.insert(0, str(BENCH))
+from _csvio import write_csv  # noqa: E402
 from _runner import add_runner_arguments, run_tasks  # noqa: E402
 from _stats import (  # noqa: E402
     area_under_curve,
@@ -391,10 +392,10 @@ def analyse(out: Path, envs, methods, seeds, baseline: str = "sac") -> list[dict
     fig.savefig(out / "curves.png", dpi=110)
     plt.close(fig)
     if rows:
-        _write_csv(out / "curves.csv", rows)
-        _write_csv(out / "runs.csv", runs)
+        write_csv(out / "curves.csv", rows)
+        write_csv(out / "runs.csv", runs)
     if table:
-        _write_csv(out / "table.csv", table)
+        write_csv(out / "table.csv", table)
         (out / "table.md").write_text(table_markdown(table))
         print(table_markdown(table))
     return table
@@ -480,7 +481,7 @@ def logged_scalars(out: Path, envs, seeds, method: str = "gmve_diag") -> list[di
                         )
     if not rows:
         return rows
-    _write_csv(out / f"{name}.csv", rows)
+    write_csv(out / f"{name}.csv", rows)
     envs_seen = sorted({r["env"] for r in rows})
     fig, axes = plt.subplots(1, len(envs_seen), figsize=(5 * len(envs_seen), 3.6), squeeze=False)
     for ax, env in zip(axes[0], envs_seen, strict=True):
@@ -499,13 +500,6 @@ def logged_scalars(out: Path, envs, seeds, method: str = "gmve_diag") -> list[di
     fig.savefig(out / f"{name}.png", dpi=110)
     plt.close(fig)
     return rows
-
-
-def _write_csv(path: Path, rows: list[dict]) -> None:
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
 
 
 def main(argv=None):

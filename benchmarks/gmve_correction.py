@@ -20,23 +20,23 @@ its mean absolute size, the mean standard error, and the mean β at M and at 4.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 from pathlib import Path
 
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
+sys.path.insert(0, str(BENCH))
+sys.path.insert(0, str(ROOT / "recipes"))
+from _csvio import write_csv  # noqa: E402
 
 
 def correction_stats(run_dir: Path, transitions: int, samples: int, seed: int = 0) -> dict:
     """The correction's statistics for one finished run (see the module docstring)."""
+    import common
     import torch
     from hydra import compose, initialize_config_dir
     from torchrl.data import LazyTensorStorage, ReplayBuffer
-
-    sys.path.insert(0, str(ROOT / "recipes"))
-    import common
 
     from torchrl_gamma.envs import make_env
     from torchrl_gamma.functional import shrinkage_weight
@@ -111,11 +111,7 @@ def main(argv=None):
                     flush=True,
                 )
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "correction.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(out / "correction.csv", rows)
     print(f"wrote {out / 'correction.csv'}")
 
 

@@ -72,7 +72,6 @@ tasks and the command line.
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import re
 import sys
@@ -88,6 +87,7 @@ BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
 sys.path.insert(0, str(BENCH))
 from _convergence import Plateau  # noqa: E402
+from _csvio import write_csv  # noqa: E402
 from _prediction_metrics import (  # noqa: E402
     convergence_markdown,
     evaluate_gamma_model,
@@ -256,14 +256,6 @@ def policy_dir(args, env) -> Path:
     return Path(args.policy_dir.format(env=env))
 
 
-def _write_csv(path: Path, rows: list[dict]) -> None:
-    fields = list(dict.fromkeys(k for r in rows for k in r))  # merged older runs lack columns
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields)
-        w.writeheader()
-        w.writerows(rows)
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", default="pendulum,acrobot")
@@ -384,7 +376,7 @@ def main(argv=None):
     rows = [r for c in cells.values() for r in c["rows"]]
     curve = [p for out_ in results.values() for p in out_["curve"]]
     if curve:
-        _write_csv(out / "curves.csv", curve)
+        write_csv(out / "curves.csv", curve)
         plot_convergence(curve, out / "convergence.png")
     models = [name + args.tag for name in models]  # the names in every output from here on
     here = list(models)  # the models with samples (plots of samples show these)
@@ -394,8 +386,8 @@ def main(argv=None):
     if not rows:
         raise SystemExit("no models: give --models, --load or --merge")
     summary = summarise(rows)
-    _write_csv(out / "metrics.csv", rows)
-    _write_csv(out / "summary.csv", summary)
+    write_csv(out / "metrics.csv", rows)
+    write_csv(out / "summary.csv", summary)
     (out / "summary.md").write_text(summary_markdown(summary))
     (out / "summary_detail.md").write_text(convergence_markdown(summary))
     for env in envs if here else []:

@@ -27,7 +27,6 @@ is a ratio measured in this run. Printed and written as CSV (``--out``):
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import sys
 import tempfile
@@ -38,6 +37,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _csvio import write_csv  # noqa: E402
+
 os.environ.setdefault("RL_WARNINGS", "False")
 
 # The configuration the README's speed tables measure: the paper's γ-MVE value with one sample
@@ -368,14 +369,6 @@ def replay_data(frames: int):
     data = next(iter(collector)).reshape(-1)
     collector.shutdown()
     return data
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def print_table(title: str, rows: list[dict]) -> None:

@@ -31,6 +31,7 @@ BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
 sys.path.insert(0, str(BENCH))
 import control  # noqa: E402
+from _csvio import write_csv  # noqa: E402
 from _runner import run_tasks  # noqa: E402
 
 
@@ -97,11 +98,7 @@ def main(argv=None):
     path = out / "sweep_overhead.csv"  # one row per measurement, earlier rows kept
     rows = list(csv.DictReader(open(path))) if path.exists() else []
     rows.append(row)
-    fields = list(dict.fromkeys(k for r in rows for k in r))  # older rows: new columns empty
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields, restval="")
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(path, rows)  # older rows: new columns empty
     print(
         f"\n{args.runs} runs × {args.frames} frames on {args.workers} workers: process pool "
         f"{pool:.1f} s, Ray {ray:.1f} s, overhead {100 * (ray / pool - 1):+.1f} % "
