@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from _prediction_truth import _save_atomic, numpy_policy, reward_pi, sample_actions
+from _prediction_truth import FLOOR_MODEL, _save_atomic, numpy_policy, reward_pi, sample_actions
 from tensordict import TensorDict
 
 from torchrl_gamma.envs import make_gym_env
@@ -193,28 +193,42 @@ def summary_markdown(summary) -> str:
     return "\n".join(lines) + "\n"
 
 
-def convergence_markdown(summary, reference: str = "flow_mle") -> str:
+def convergence_markdown(summary, reference: str = "flow_mle", floor: str = FLOOR_MODEL) -> str:
     """The summary as a markdown table (``summary_detail.md``): one row per (env, γ, model) with the reported
     starts' EMD and value MSE (relative), the updates to the best validation model and to the
     stop, the training seconds to the stop, and each metric as a ratio to ``reference``'s in
     the same cell (the issue's goals: flow matching at ≤ ½ the spline flow's EMD, ≤ ⅕ its
-    value MSE, at no more wall time)."""
+    value MSE, at no more wall time), and the energy distance's ratio (unbiased: no floor).
+
+    Where the cell has a ``floor`` row (``--floor``: a second exact sample set scored as a
+    model), a column adds the EMD *above* that floor as a ratio,
+    (EMD − EMD_floor) / (EMD_ref − EMD_floor): the part of the distance a better model can
+    remove (an exact model scores 0 there, while its plain EMD ratio stays well above 0)."""
     cells = {(r["env"], r["gamma"], r["model"]): r for r in summary}
+    has_floor = any(r["model"] == floor for r in summary)
+    extra = f" (EMD − floor) ÷ {reference} |" if has_floor else ""
     lines = [
         f"| env | γ | model | EMD | value MSE (rel.) | best / stop updates | train s | "
-        f"EMD ÷ {reference} | value MSE ÷ {reference} | time ÷ {reference} |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        f"EMD ÷ {reference} | value MSE ÷ {reference} | time ÷ {reference} | "
+        f"energy ÷ {reference} |{extra}",
+        "|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if has_floor else ""),
     ]
     for r in summary:
         ref = cells.get((r["env"], r["gamma"], reference))
+        low = cells.get((r["env"], r["gamma"], floor))
 
         def ratio(key, r=r, ref=ref):
             return f"{r[key] / ref[key]:.2f}" if ref and ref[key] > 0 else "–"
 
-        lines.append(
+        line = (
             f"| {r['env']} | {r['gamma']} | {r['model']} | {r['emd']:.3f} | "
             f"{r['value_mse']:.3g} ({r['value_rel']:.2g}) | "
             f"{int(r['train_steps'])} / {int(r['stop_steps'])} | {r['train_seconds']:.0f} | "
-            f"{ratio('emd')} | {ratio('value_mse')} | {ratio('train_seconds')} |"
+            f"{ratio('emd')} | {ratio('value_mse')} | {ratio('train_seconds')} | "
+            f"{ratio('energy')} |"
         )
+        if has_floor:
+            above = _ratio(r["emd"] - low["emd"], ref["emd"] - low["emd"]) if low and ref else None
+            line += f" {above:.2f} |" if above is not None and above == above else " – |"
+        lines.append(line)
     return "\n".join(lines) + "\n"

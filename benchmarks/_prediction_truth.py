@@ -149,3 +149,43 @@ def ground_truth(env, actor, policy_id, obs, act, gamma, num_samples, cache: Pat
     _save_atomic(path, samples)
     print(f"  ground truth {env} γ={gamma}: {time.perf_counter() - t0:.0f} s", flush=True)
     return samples
+
+
+# ------------------------------------------------------------------ the metrics' sampling floor
+FLOOR_MODEL = "monte_carlo"  # its name in the outputs
+FLOOR_SEED = 1  # the reported ground truth is simulated with seed 0
+
+
+class EmpiricalOccupancy:
+    """A second, independent set of exact samples of μ(·|s, a; γ), scored like a γ-model.
+
+    A perfect γ-model is no closer to N ground-truth samples than another N exact samples
+    are, so this "model"'s metrics are each metric's sampling floor: the EMD between two
+    exact N-sample sets is > 0 and grows with the dimension (for N = 512 standard normal
+    samples ≈ 0.43 in 3-D, 1.2 in 6-D, 2.1 in 10-D), while the energy distance (unbiased) and
+    the value MSE (≈ 2 s.e.² of the Monte-Carlo value) stay small. ``samples`` ``[K, N, D]``
+    are for the K starts in order; ``sample(obs, act, n)`` returns the first ``n`` of them.
+    """
+
+    has_log_prob = False
+
+    def __init__(self, samples):
+        self.samples = torch.as_tensor(np.asarray(samples), dtype=torch.float32)
+        if self.samples.ndim != 3:
+            raise ValueError(
+                f"samples must be [K starts, N samples, obs_dim], got shape "
+                f"{tuple(self.samples.shape)}"
+            )
+
+    def eval(self):
+        return self
+
+    def sample(self, observation, action, num_samples: int) -> torch.Tensor:
+        k, n = self.samples.shape[:2]
+        if len(observation) != k or num_samples > n:
+            raise ValueError(
+                f"this empirical occupancy holds {n} samples for each of {k} starts; asked for "
+                f"{num_samples} samples for {len(observation)} starts (score it on the starts "
+                "its samples were simulated from)"
+            )
+        return self.samples[:, :num_samples].transpose(0, 1)  # [n, K, D], like a γ-model

@@ -105,7 +105,14 @@ from _prediction_plots import (  # noqa: E402
     plot_samples,
     plot_value_map,
 )
-from _prediction_truth import ground_truth, load_policy, prediction_reward  # noqa: E402
+from _prediction_truth import (  # noqa: E402
+    FLOOR_MODEL,
+    FLOOR_SEED,
+    EmpiricalOccupancy,
+    ground_truth,
+    load_policy,
+    prediction_reward,
+)
 from _runner import add_runner_arguments, ray_session, run_tasks  # noqa: E402
 
 
@@ -119,7 +126,7 @@ def cell_inputs(env, gamma, args) -> dict:
     actor, data, policy_id = load_policy(env, policy_dir(args, env), args.policy_frames, args.smoke)
     g = torch.Generator().manual_seed(args.seed)
     idx = torch.randperm(len(data), generator=g)
-    out = dict(actor=actor, data=data)
+    out = dict(actor=actor, data=data, policy_id=policy_id)
     splits = [("", idx[: args.starts])]
     if args.converge:
         splits.append(("val_", idx[args.starts : args.starts + args.val_starts]))
@@ -141,6 +148,36 @@ def prepare_cell(env, gamma, args) -> None:
     if has_value_map(env, gamma, args):
         reward = prediction_reward(env)
         value_map(env, [], inputs["actor"], reward, gamma, *_map_args(args))
+
+
+def floor_cell(env, gamma, args) -> list[dict]:
+    """A Ray task (``--floor``): a second, independent Monte-Carlo sample set of the cell's
+    reported starts (cached like the first, seed :data:`FLOOR_SEED`) scored against the first
+    as the model ``monte_carlo`` — each metric's sampling floor (see
+    :class:`~_prediction_truth.EmpiricalOccupancy`)."""
+    inputs = cell_inputs(env, gamma, args)
+    actor, obs, act = inputs["actor"], inputs["obs"], inputs["act"]
+    second = ground_truth(
+        env,
+        actor,
+        inputs["policy_id"],
+        obs,
+        act,
+        gamma,
+        args.samples,
+        Path(args.cache),
+        seed=FLOOR_SEED,
+    )
+    rows, _ = evaluate_gamma_model(
+        EmpiricalOccupancy(second), obs, act, inputs["truth"], prediction_reward(env), actor,
+        gamma, seed=args.seed,
+    )  # fmt: skip
+    for r in rows:
+        r.update(
+            env=env, gamma=gamma, model=FLOOR_MODEL, train_steps=0, train_seconds=0.0,
+            stop_steps=0,
+        )  # fmt: skip
+    return rows
 
 
 def _map_args(args):
@@ -331,6 +368,14 @@ def main(argv=None):
         help="appended to every model's name in the outputs and saved files (e.g. "
         "'@wide'), so that runs of one model with different options --merge side by side",
     )
+    parser.add_argument(
+        "--floor",
+        action="store_true",
+        help=f"also score a second, independent Monte-Carlo sample set of the reported starts "
+        f"as the model {FLOOR_MODEL!r}: each metric's sampling floor (two exact 512-sample sets "
+        "are an EMD > 0 apart, more so in more dimensions); summary_detail.md then adds the "
+        "EMD above that floor as a ratio to the spline flow's",
+    )
     add_runner_arguments(parser)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--smoke", action="store_true")
@@ -362,7 +407,8 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    jobs = [(env, gamma) for env in envs for gamma in args.gamma_list] if models else []
+    cells_wanted = models or args.floor
+    jobs = [(env, gamma) for env in envs for gamma in args.gamma_list] if cells_wanted else []
     for env in dict.fromkeys(env for env, _ in jobs):  # each policy once, before the workers
         load_policy(env, policy_dir(args, env), args.policy_frames, args.smoke)
     # Ray tasks: first each (env, γ) cell's ground truth into the cache (--cache, shared by
@@ -372,8 +418,10 @@ def main(argv=None):
             pass
         tasks = [(*job, name, args, loaded) for job in jobs for name in models]
         results = {task[:3]: out for task, out in run_tasks(run_model, tasks)}
-    cells = merge_cells(jobs, results, models, args.tag)
-    rows = [r for c in cells.values() for r in c["rows"]]
+        floor_tasks = [(*job, args) for job in jobs] if args.floor else []
+        floors = [r for _, rs in run_tasks(floor_cell, floor_tasks) for r in rs]
+    cells = merge_cells(jobs, results, models, args.tag) if models else {}
+    rows = [r for c in cells.values() for r in c["rows"]] + floors
     curve = [p for out_ in results.values() for p in out_["curve"]]
     if curve:
         write_csv(out / "curves.csv", curve)

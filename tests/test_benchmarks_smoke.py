@@ -172,7 +172,8 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
 
     torch.save(GaussianGammaModel(3, 1, hidden_sizes=(8,)), tmp_path / "gauss.pt")
     argv = ["prediction.py", "--smoke", "--out", str(tmp_path / "out")]
-    monkeypatch.setattr(sys, "argv", [*argv, "--load", f"gauss={tmp_path / 'gauss.pt'}"])
+    load = ["--load", f"gauss={tmp_path / 'gauss.pt'}", "--floor"]
+    monkeypatch.setattr(sys, "argv", [*argv, *load])
     monkeypatch.syspath_prepend(str(BENCH))
     runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
     out = tmp_path / "out"
@@ -180,13 +181,16 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
         assert (out / name).stat().st_size > 0, name
     summary = list(csv.DictReader(open(out / "summary.csv")))
     assert {(r["gamma"], r["model"]) for r in summary} == {
-        (g, m) for g in ("0.5", "0.9") for m in ("flow_mle", "gan", "gauss")
+        (g, m) for g in ("0.5", "0.9") for m in ("flow_mle", "gan", "gauss", "monte_carlo")
     }
     nll = {r["model"]: float(r["nll"]) for r in summary}
     assert nll["gan"] != nll["gan"] and abs(nll["flow_mle"]) < 1e3  # NaN: no density
     assert all(float(r["emd"]) > 0 and float(r["value_mse"]) >= 0 for r in summary)
     per_start = list(csv.DictReader(open(out / "metrics.csv")))
-    assert len(per_start) == 2 * 3 * 2  # γ x models x starts
+    assert len(per_start) == 2 * 4 * 2  # γ x (models + the --floor set) x starts
+    floor_files = list((out / "ground_truth").glob("pendulum_*_s1.npy"))  # its own MC set
+    assert len(floor_files) == 2, floor_files
+    assert "(EMD − floor) ÷ flow_mle" in (out / "summary_detail.md").read_text()
     assert (out / "ground_truth").is_dir() and any((out / "ground_truth").iterdir())
     # a second run (the flow-matching model) joins the first one's numbers with --merge
     (tmp_path / "first.csv").write_text((out / "metrics.csv").read_text())
@@ -200,7 +204,7 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     )
     runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
     summary = list(csv.DictReader(open(out / "summary.csv")))
-    assert {r["model"] for r in summary} == {"flow_mle", "gan", "gauss", "fm_td2@e2"}
+    assert {r["model"] for r in summary} == {"flow_mle", "gan", "gauss", "monte_carlo", "fm_td2@e2"}
     curve = list(csv.DictReader(open(out / "curves.csv")))
     assert {(r["gamma"], r["model"]) for r in curve} == {("0.5", "fm_td2@e2"), ("0.9", "fm_td2@e2")}
     assert [int(r["step"]) for r in curve if r["gamma"] == "0.9"] == [4, 8, 10]  # smoke: 10
@@ -242,7 +246,7 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
     summary = list(csv.DictReader(open(merged_out / "summary.csv")))
     assert {(r["gamma"], r["model"]) for r in summary} == {
-        *((g, m) for g in ("0.5", "0.9") for m in ("flow_mle", "gan", "gauss")),
+        *((g, m) for g in ("0.5", "0.9") for m in ("flow_mle", "gan", "gauss", "monte_carlo")),
         ("0.9", "fm_td2@e2"),
     }
     assert (merged_out / "metrics_vs_gamma.png").stat().st_size > 0

@@ -1,0 +1,80 @@
+"""The prediction benchmark's sampling floor (issue 15): a second exact sample set scored as a
+model, and the EMD above that floor as a ratio to the spline flow's."""
+
+import re
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from _prediction_metrics import convergence_markdown, evaluate_gamma_model  # noqa: E402
+from _prediction_truth import FLOOR_MODEL, EmpiricalOccupancy  # noqa: E402
+from tensordict.nn import TensorDictModule  # noqa: E402
+
+from torchrl_gamma import AnalyticReward  # noqa: E402
+
+torch.set_num_threads(1)
+
+
+def _inputs(k=3, n=256, d=4, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    obs, act = torch.randn(k, d, generator=g), torch.randn(k, 1, generator=g)
+    actor = TensorDictModule(lambda o: torch.zeros(*o.shape[:-1], 1), ["observation"], ["action"])
+    reward = AnalyticReward(lambda o, a: -o.pow(2).sum(-1))
+    return obs, act, actor, reward
+
+
+def test_the_same_sample_set_scores_zero_and_an_independent_one_its_floor():
+    """Scored against itself an empirical occupancy is at EMD 0 with the exact values (the
+    unbiased energy distance is not a distance of a set to itself: its within-set means skip
+    the diagonal, so it is < 0 there); a second set of the same distribution is at the EMD floor
+    (> 0: for 256 vs 256 standard normal samples in 4-D, ≈ 0.8) while the energy distance, an
+    unbiased estimator, is ~0 and the value MSE is the Monte-Carlo noise (≈ 2 s.e.²)."""
+    obs, act, actor, reward = _inputs()
+    g = torch.Generator().manual_seed(1)
+    first, second = torch.randn(2, 3, 256, 4, generator=g).unbind(0)
+    same, _ = evaluate_gamma_model(EmpiricalOccupancy(first), obs, act, first, reward, actor, 0.9)
+    assert all(r["emd"] == pytest.approx(0, abs=1e-9) for r in same)
+    assert all(-0.05 < r["energy"] < 0 for r in same)
+    assert all(r["value_model"] == pytest.approx(r["value_mc"], rel=1e-6) for r in same)
+    floor, _ = evaluate_gamma_model(EmpiricalOccupancy(second), obs, act, first, reward, actor, 0.9)
+    emd = [r["emd"] for r in floor]
+    assert all(0.6 < e < 1.0 for e in emd), emd
+    assert all(abs(r["energy"]) < 0.02 for r in floor)  # unbiased: its floor is ~0
+    se2 = sum(r["value_se"] ** 2 for r in floor) / len(floor)
+    mse = sum((r["value_model"] - r["value_mc"]) ** 2 for r in floor) / len(floor)
+    assert mse < 20 * se2  # noise, not bias: E[mse] = 2 se² (3 starts: a wide margin)
+
+
+def test_empirical_occupancy_errors():
+    with pytest.raises(ValueError, match=r"\[K starts, N samples, obs_dim\], got shape \(5, 2\)"):
+        EmpiricalOccupancy(torch.zeros(5, 2))
+    model = EmpiricalOccupancy(torch.zeros(3, 8, 2))
+    assert model.sample(torch.zeros(3, 2), torch.zeros(3, 1), 4).shape == (4, 3, 2)
+    with pytest.raises(ValueError, match="holds 8 samples for each of 3 starts; asked for 9"):
+        model.sample(torch.zeros(3, 2), torch.zeros(3, 1), 9)
+    with pytest.raises(ValueError, match="asked for 8 samples for 2 starts"):
+        model.sample(torch.zeros(2, 2), torch.zeros(2, 1), 8)
+
+
+def _row(model, emd, energy=1.0):
+    return dict(
+        env="e", gamma=0.99, model=model, emd=emd, energy=energy, value_mse=1.0, value_rel=0.1,
+        train_steps=10, stop_steps=20, train_seconds=5.0,
+    )  # fmt: skip
+
+
+def test_detail_table_reports_the_emd_above_the_floor():
+    """(EMD − floor) / (EMD_flow − floor): a model at 3 with the flow at 5 and the floor at 2 is
+    1/3 of the flow's removable distance (its plain ratio 0.60); the floor scores 0, the flow 1;
+    the energy ratio is beside it; without a floor row there is no such column."""
+    rows = [_row("flow_mle", 5.0, 2.0), _row("fm", 3.0, 0.5), _row(FLOOR_MODEL, 2.0, 0.0)]
+    table = convergence_markdown(rows)
+    cells = {line.split(" | ")[2]: line.split(" | ")[7:] for line in table.splitlines()[2:]}
+    assert cells["fm"] == ["0.60", "1.00", "1.00", "0.25", "0.33 |"]
+    assert cells["flow_mle"][-1] == "1.00 |" and cells[FLOOR_MODEL][-1] == "0.00 |"
+    assert "(EMD − floor) ÷ flow_mle" in table.splitlines()[0]
+    plain = convergence_markdown(rows[:2])
+    assert "floor" not in plain and re.search(r"\| 0\.25 \|$", plain.splitlines()[3])
