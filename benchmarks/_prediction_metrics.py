@@ -44,6 +44,7 @@ def evaluate_gamma_model(model, obs, act, truth, reward, actor, gamma, seed=0):
                 emd=float(earth_movers_distance(x, y)),
                 energy=float(energy_distance(x, y)),
                 sw2=float(sliced_wasserstein(x, y, 128, generator=g)),
+                spread=_spread_ratio(x, y),
                 nll=float(nll[k]) if nll is not None else float("nan"),
                 value_model=float(v_model[k]),
                 value_mc=float(v_true[k]),
@@ -51,6 +52,13 @@ def evaluate_gamma_model(model, obs, act, truth, reward, actor, gamma, seed=0):
             )
         )
     return rows, samples.numpy()
+
+
+def _spread_ratio(x: torch.Tensor, y: torch.Tensor) -> float:
+    """tr Cov(x) / tr Cov(y): the model samples' total variance over the ground truth's
+    (> 1: over-dispersed, which biases the value of a concave reward downwards)."""
+    truth = float(y.var(0).sum())
+    return float(x.var(0).sum()) / truth if truth > 0 else float("nan")
 
 
 def value_map(env, model_list, actor, reward, gamma, grid, model_samples, rollouts, cache):
@@ -159,8 +167,12 @@ def summarise(rows):
                 emd=means["emd"],
                 energy=float(np.mean([r["energy"] for r in rs])),
                 sw2=float(np.mean([r["sw2"] for r in rs])),
+                # runs before this metric have no spread column: NaN there
+                spread=float(np.mean([r.get("spread", np.nan) for r in rs])),
                 nll=float(np.mean([r["nll"] for r in rs])),
                 value_mse=means["value_mse"],
+                # mean V̂ − V over starts: the shared part of the error (bias² ≤ value_mse)
+                value_bias=float(np.mean([r["value_model"] - r["value_mc"] for r in rs])),
                 value_mc_se2=float(np.mean([r["value_se"] ** 2 for r in rs])),
                 value_rel=means["value_rel"],
                 train_steps=rs[0]["train_steps"],

@@ -78,3 +78,32 @@ def test_detail_table_reports_the_emd_above_the_floor():
     assert "(EMD − floor) ÷ flow_mle" in table.splitlines()[0]
     plain = convergence_markdown(rows[:2])
     assert "floor" not in plain and re.search(r"\| 0\.25 \|$", plain.splitlines()[3])
+
+
+def test_spread_and_value_bias_show_an_over_dispersed_model():
+    """Samples spread twice as far about the truth's mean have 4× its total variance, and
+    under the concave reward −‖x‖² their values are biased low (by 3 tr Cov / (1 − γ)); the
+    independent exact set has spread ≈ 1 and no such bias."""
+    from _prediction_metrics import summarise
+
+    obs, act, actor, reward = _inputs(k=4, n=512)
+    g = torch.Generator().manual_seed(2)
+    first, second = torch.randn(2, 4, 512, 4, generator=g).unbind(0)
+    first, second = first * 0.5 + 1.0, second * 0.5 + 1.0
+    mean = first.mean(1, keepdim=True)
+    wide = mean + 2 * (first - mean)
+    rows = []
+    for name, samples in [("wide", wide), (FLOOR_MODEL, second)]:
+        rs, _ = evaluate_gamma_model(
+            EmpiricalOccupancy(samples), obs, act, first, reward, actor, 0.9
+        )
+        for r in rs:
+            r.update(env="e", gamma=0.9, model=name, train_steps=0, train_seconds=0.0)
+        rows += rs
+    summary = {r["model"]: r for r in summarise(rows)}
+    assert summary["wide"]["spread"] == pytest.approx(4.0, rel=1e-5)
+    assert summary[FLOOR_MODEL]["spread"] == pytest.approx(1.0, abs=0.1)
+    tr_cov = float(first.var(1, correction=0).sum(-1).mean())  # ≈ 4 · 0.25
+    assert summary["wide"]["value_bias"] == pytest.approx(-3 * tr_cov / 0.1, rel=1e-4)
+    assert abs(summary[FLOOR_MODEL]["value_bias"]) < 0.1 * abs(summary["wide"]["value_bias"])
+    assert summary["wide"]["value_bias"] ** 2 <= summary["wide"]["value_mse"] * (1 + 1e-9)
