@@ -300,3 +300,30 @@ def _saved_model_drives_gamma_mve(model):
     )
     y = est.value_estimate(td)
     assert y.shape == (6, 1) and torch.isfinite(y).all()
+
+
+def test_prediction_cost_smoke_and_idle_time_ratio(tmp_path, monkeypatch, capsys):
+    """Per-update costs of the flow and the flow-matching variants, interleaved; with a
+    summary, each timed model's idle-time ratio = per-update ratio × stop-update ratio."""
+    monkeypatch.syspath_prepend(str(BENCH))
+    import prediction_cost
+
+    summary = tmp_path / "summary.csv"
+    summary.write_text(
+        "env,gamma,model,stop_steps\n"
+        "pendulum,0.99,flow_mle,7500.0\n"
+        "pendulum,0.99,fm_td2@w16x1m4,10000.0\n"
+        "pendulum,0.99,gan,7000.0\n"  # not timed here: no row
+    )
+    prediction_cost.main(["--smoke", "--summary", str(summary), "--out", str(tmp_path)])
+    costs = list(csv.DictReader(open(tmp_path / "cost.csv")))
+    assert [r["model"] for r in costs] == ["flow_mle", "fm_td2@w16x1", "fm_td2@w16x1m4"]
+    assert float(costs[0]["per_update_vs_flow"]) == 1.0
+    assert all(float(r["ms_per_update"]) > 0 for r in costs)
+    times = {
+        r["model"]: float(r["idle_time_vs_flow"])
+        for r in csv.DictReader(open(tmp_path / "time.csv"))
+    }
+    per_update = float(costs[2]["per_update_vs_flow"])
+    assert times == {"flow_mle": 1.0, "fm_td2@w16x1m4": pytest.approx(per_update * 10000 / 7500)}
+    assert "idle time ÷ flow" in capsys.readouterr().out
