@@ -167,8 +167,10 @@ def summarise(rows):
                 emd=means["emd"],
                 energy=float(np.mean([r["energy"] for r in rs])),
                 sw2=float(np.mean([r["sw2"] for r in rs])),
-                # runs before this metric have no spread column: NaN there
-                spread=float(np.mean([r.get("spread", np.nan) for r in rs])),
+                # the median over starts: a start whose true occupancy is almost a point
+                # (Pendulum held upright) has a ratio in the hundreds; runs before this
+                # metric have no spread column: NaN there
+                spread=float(np.median([r.get("spread", np.nan) for r in rs])),
                 nll=float(np.mean([r["nll"] for r in rs])),
                 value_mse=means["value_mse"],
                 # mean V̂ − V over starts: the shared part of the error (bias² ≤ value_mse)
