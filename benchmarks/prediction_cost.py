@@ -8,10 +8,14 @@ in one round and 0.87× in another). This script times one update (batch as in
 (``flow_mle``) and of flow-matching fields (``fm_td2``) by width × depth and integration
 (method, steps), interleaved in one run at each environment's observation and action sizes, on
 one thread. With ``--summary`` (a ``prediction.py`` ``summary.csv``) it multiplies each
-model's per-update ratio by its updates to the stop, the time ratio that run would have had
-on an idle machine:
+model's per-update ratio by its updates to the stop: that run's time ratio with both models
+timed alike (evaluation excluded, as in ``prediction.py``):
 
     time ÷ flow ≈ (ms per update ÷ the flow's) × (stop updates ÷ the flow's)
+
+The estimate and a contended run can differ a lot: under load the spline flow (many small
+kernels, overhead-bound) slows more than a wide field (a few large matrix products), so
+round 3's 512 × 3 field measured 3.3× the flow's seconds where this estimate gives 5.4×.
 
     python benchmarks/prediction_cost.py --out docs/results/prediction_15/round4
     python benchmarks/prediction_cost.py --smoke
@@ -46,7 +50,10 @@ INTEGRATION = (("midpoint", 8), ("midpoint", 4), ("midpoint", 2), ("euler", 4))
 
 def variant_name(hidden, method, steps) -> str:
     """The ``--tag`` convention of issue 15's runs: ``fm_td2@w256x3m4`` = 256 × 3 field, 4
-    midpoint steps (the default 8 midpoint steps add nothing; Euler adds ``e``)."""
+    midpoint steps (the default 8 midpoint steps add nothing; Euler adds ``e``); the default
+    field with the default integration is plain ``fm_td2``."""
+    if tuple(hidden) == MODELS["fm_td2"].hidden_sizes and (method, steps) == ("midpoint", 8):
+        return "fm_td2"  # the benchmark's default field and integration
     width = f"w{hidden[0]}x{len(hidden)}"
     steps_tag = "" if (method, steps) == ("midpoint", 8) else f"{method[0]}{steps}"
     return f"fm_td2@{width}{steps_tag}"
@@ -93,9 +100,10 @@ def measure(envs, fields, integration, smoke=False) -> list[dict]:
     return rows
 
 
-def idle_time_ratios(costs: list[dict], summary_path: Path) -> list[dict]:
+def estimated_time_ratios(costs: list[dict], summary_path: Path) -> list[dict]:
     """Per (env, γ, model) of a ``prediction.py`` summary whose model was timed here:
-    per-update ratio × stop-update ratio, against that cell's ``flow_mle``."""
+    per-update ratio × stop-update ratio, against that cell's ``flow_mle`` (the estimated
+    time ratio of that run, both models timed alike)."""
     per_update = {(r["env"], r["model"]): r["per_update_vs_flow"] for r in costs}
     with open(summary_path) as f:
         summary = list(csv.DictReader(f))
@@ -109,7 +117,7 @@ def idle_time_ratios(costs: list[dict], summary_path: Path) -> list[dict]:
                 dict(
                     env=r["env"], gamma=r["gamma"], model=r["model"],
                     stop_steps=int(float(r["stop_steps"])), per_update_vs_flow=ratio,
-                    idle_time_vs_flow=ratio * float(r["stop_steps"]) / flow,
+                    est_time_vs_flow=ratio * float(r["stop_steps"]) / flow,
                 )
             )  # fmt: skip
     return out
@@ -131,10 +139,10 @@ def main(argv=None):
     for r in costs:
         print(f"{r['env']:9s} {r['model']:22s} {r['ms_per_update']:10.1f} "
               f"{r['per_update_vs_flow']:7.2f}")  # fmt: skip
-    times = idle_time_ratios(costs, Path(args.summary)) if args.summary else []
+    times = estimated_time_ratios(costs, Path(args.summary)) if args.summary else []
     for r in times:
         print(f"{r['env']:9s} γ={r['gamma']} {r['model']:22s} stop {r['stop_steps']:>6d}  "
-              f"idle time ÷ flow ≈ {r['idle_time_vs_flow']:.2f}")  # fmt: skip
+              f"time ÷ flow ≈ {r['est_time_vs_flow']:.2f}")  # fmt: skip
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

@@ -302,9 +302,9 @@ def _saved_model_drives_gamma_mve(model):
     assert y.shape == (6, 1) and torch.isfinite(y).all()
 
 
-def test_prediction_cost_smoke_and_idle_time_ratio(tmp_path, monkeypatch, capsys):
+def test_prediction_cost_smoke_and_estimated_time_ratio(tmp_path, monkeypatch, capsys):
     """Per-update costs of the flow and the flow-matching variants, interleaved; with a
-    summary, each timed model's idle-time ratio = per-update ratio × stop-update ratio."""
+    summary, each timed model's estimated time ratio = per-update ratio × stop-update ratio."""
     monkeypatch.syspath_prepend(str(BENCH))
     import prediction_cost
 
@@ -321,9 +321,9 @@ def test_prediction_cost_smoke_and_idle_time_ratio(tmp_path, monkeypatch, capsys
     assert float(costs[0]["per_update_vs_flow"]) == 1.0
     assert all(float(r["ms_per_update"]) > 0 for r in costs)
     times = {
-        r["model"]: float(r["idle_time_vs_flow"])
+        r["model"]: float(r["est_time_vs_flow"])
         for r in csv.DictReader(open(tmp_path / "time.csv"))
     }
     per_update = float(costs[2]["per_update_vs_flow"])
     assert times == {"flow_mle": 1.0, "fm_td2@w16x1m4": pytest.approx(per_update * 10000 / 7500)}
-    assert "idle time ÷ flow" in capsys.readouterr().out
+    assert "time ÷ flow ≈" in capsys.readouterr().out
