@@ -100,8 +100,10 @@ def value_map(env, model_list, actor, reward, gamma, grid, model_samples, rollou
     return th, thd, maps
 
 
-def merge_rows(rows, path: Path, ours: set) -> list[dict]:
-    """``rows`` plus the rows of ``path`` (another run's metrics.csv) for models not in ``ours``.
+def merge_rows(rows, path: Path) -> list[dict]:
+    """``rows`` plus the rows of ``path`` (another run's metrics.csv) of every (env, γ, model)
+    cell ``rows`` does not have yet (a model already in ``rows`` for that env and γ keeps its
+    rows there; the same model name in another env or γ joins).
 
     Every cell of the other run joins (also (env, γ) cells this run lacks); where both runs hold
     a start, their Monte-Carlo values must agree (same policy, starts and ground truth), and at
@@ -111,10 +113,11 @@ def merge_rows(rows, path: Path, ours: set) -> list[dict]:
     with open(path) as f:
         other = list(csv.DictReader(f))
     truth = {(r["env"], r["gamma"], r["start"]): r["value_mc"] for r in rows}
+    have = {(r["env"], float(r["gamma"]), r["model"]) for r in rows}
     merged, checked = list(rows), 0
     for r in other:
         key = (r["env"], float(r["gamma"]), int(r["start"]))
-        if r["model"] in ours:
+        if (r["env"], key[1], r["model"]) in have:
             continue
         if key in truth:
             # same ground truth -> same value up to the r_π action draws of older runs (~1e-4)

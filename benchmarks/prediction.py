@@ -429,7 +429,7 @@ def main(argv=None):
     models = [name + args.tag for name in models]  # the names in every output from here on
     here = list(models)  # the models with samples (plots of samples show these)
     for path in args.merge:
-        rows = merge_rows(rows, Path(path), set(models) | {r["model"] for r in rows})
+        rows = merge_rows(rows, Path(path))
     models = list(dict.fromkeys([*models, *(r["model"] for r in rows)]))
     if not rows:
         raise SystemExit("no models: give --models, --load or --merge")

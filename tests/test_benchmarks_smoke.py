@@ -191,6 +191,7 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     floor_files = list((out / "ground_truth").glob("pendulum_*_s1.npy"))  # its own MC set
     assert len(floor_files) == 2, floor_files
     assert "(EMD − floor) ÷ flow_mle" in (out / "summary_detail.md").read_text()
+    _effective_gamma_of_the_smoke_run(out, tmp_path / "horizon", per_start)
     assert (out / "ground_truth").is_dir() and any((out / "ground_truth").iterdir())
     # a second run (the flow-matching model) joins the first one's numbers with --merge
     (tmp_path / "first.csv").write_text((out / "metrics.csv").read_text())
@@ -327,3 +328,27 @@ def test_prediction_cost_smoke_and_estimated_time_ratio(tmp_path, monkeypatch, c
     per_update = float(costs[2]["per_update_vs_flow"])
     assert times == {"flow_mle": 1.0, "fm_td2@w16x1m4": pytest.approx(per_update * 10000 / 7500)}
     assert "time ÷ flow ≈" in capsys.readouterr().out
+
+
+def _effective_gamma_of_the_smoke_run(out, horizon_out, per_start):
+    """prediction_horizon.py on the smoke run's metrics: one row per model with γ_eff on the
+    grid and r̄ = (1 − γ) V of the Monte-Carlo values it checked against the metrics'; other
+    starts (another seed) are refused."""
+    import prediction_horizon
+
+    argv = [
+        "--metrics", str(out / "metrics.csv"), "--envs", "pendulum", "--gamma", "0.9",
+        "--grid", "0.5,0.9", "--starts", "2", "--samples", "32", "--policy-frames", "300",
+        "--policy-dir", str(out / "policies" / "{env}"), "--cache", str(out / "ground_truth"),
+        "--out", str(horizon_out), "--smoke",
+    ]  # fmt: skip
+    prediction_horizon.main(argv)
+    rows = list(csv.DictReader(open(horizon_out / "horizon.csv")))
+    assert [r["model"] for r in rows] == ["flow_mle", "gan", "gauss", "monte_carlo"]
+    assert all(r["gamma_eff"] in ("0.5", "0.9") for r in rows)
+    mc = [float(r["value_mc"]) * 0.1 for r in per_start if r["gamma"] == "0.9"]
+    assert float(rows[0]["rbar_mc"]) == pytest.approx(sum(mc) / len(mc), rel=1e-5)
+    with pytest.raises(SystemExit, match="differ from"):
+        prediction_horizon.main([*argv, "--seed", "1"])
+    with pytest.raises(SystemExit, match="must contain the trained --gamma 0.9"):
+        prediction_horizon.main([*argv, "--grid", "0.5"])

@@ -1,5 +1,5 @@
-"""The prediction benchmark's sampling floor (issue 15): a second exact sample set scored as a
-model, and the EMD above that floor as a ratio to the spline flow's."""
+"""The prediction benchmark's metrics (issue 15): the sampling floor (a second exact sample set
+scored as a model), spread and value bias, the detail table, and merging runs."""
 
 import re
 import sys
@@ -107,3 +107,41 @@ def test_spread_and_value_bias_show_an_over_dispersed_model():
     assert summary["wide"]["value_bias"] == pytest.approx(-3 * tr_cov / 0.1, rel=1e-4)
     assert abs(summary[FLOOR_MODEL]["value_bias"]) < 0.1 * abs(summary["wide"]["value_bias"])
     assert summary["wide"]["value_bias"] ** 2 <= summary["wide"]["value_mse"] * (1 + 1e-9)
+
+
+def test_merge_keeps_one_model_name_across_envs_and_this_runs_cells(tmp_path):
+    """A model name merged from several runs joins in every (env, γ) cell it was run in (one
+    run per env, as issue 15's fourth round merged them); a cell this run already has keeps
+    this run's rows."""
+    from _csvio import write_csv
+    from _prediction_metrics import merge_rows
+
+    def rows(env, model, value_model, starts=2):
+        return [
+            dict(env=env, gamma=0.99, model=model, start=k, emd=1.0, value_model=value_model,
+                 value_mc=-1.0 - k, train_steps=10)
+            for k in range(starts)
+        ]  # fmt: skip
+
+    here = rows("pendulum", "flow_mle", -5.0)
+    write_csv(tmp_path / "a.csv", rows("acrobot", "flow_mle", -2.0) + rows("pendulum", "fm", -3.0))
+    write_csv(tmp_path / "b.csv", rows("pendulum", "flow_mle", -9.0) + rows("acrobot", "fm", -4.0))
+    merged = merge_rows(merge_rows(here, tmp_path / "a.csv"), tmp_path / "b.csv")
+    cells = {(r["env"], r["model"]): r["value_model"] for r in merged}
+    assert cells == {
+        ("pendulum", "flow_mle"): -5.0,  # this run's, not b's -9
+        ("acrobot", "flow_mle"): -2.0,
+        ("pendulum", "fm"): -3.0,
+        ("acrobot", "fm"): -4.0,
+    }
+    assert len(merged) == 4 * 2
+
+
+def test_effective_gamma_is_the_grid_point_whose_mean_rewards_match():
+    import numpy as np
+    from prediction_horizon import effective_gamma
+
+    mc = {0.9: np.array([-3.0, -2.0]), 0.97: np.array([-2.0, -1.5]), 0.99: np.array([-1.0, -1.0])}
+    g, mse = effective_gamma(np.array([-2.1, -1.4]), mc)
+    assert g == 0.97 and mse[0.97] == pytest.approx((0.1**2 + 0.1**2) / 2)
+    assert effective_gamma(mc[0.99], mc)[0] == 0.99
