@@ -46,7 +46,14 @@ curves against updates and training seconds (evaluation time excluded); ``summar
 (discount curriculum), ``--fm-hidden``/``--fm-steps``/``--fm-method``/``--fm-frequencies``
 (flow matching's field width/depth, integration steps and method, time features; measured
 at γ = 0.99 on 32 starts, ``--fm-hidden 512,512,512`` moved it most: Pendulum EMD 1.74 → 0.64,
-value MSE 7.9e4 → 733, at 4.3× the training time — README, issue 15's third round).
+value MSE 7.9e4 → 733, at 4.3× the training time — README, issue 15's third round; a 256 × 3
+field with ``--fm-steps 2`` is better than with 8 and cheaper per update than the spline
+flow — the fourth round). ``--floor`` scores a second exact sample set of the reported starts
+as the model ``monte_carlo`` (each metric's sampling floor); ``summary.csv`` also has
+``spread`` (median over starts of tr Cov(model samples) / tr Cov(truth)) and ``value_bias``
+(mean V̂ − V). Beside this script: ``prediction_cost.py`` (ms per update of each model, side
+by side, and the time ratios they imply) and ``prediction_horizon.py`` (the discount a
+model's values behave as).
 ``--save-models`` writes each trained module (loads into ``GammaMVEEstimator`` or ``--load``).
 ``--tag @wide`` renames a run's models (``fm_td2@wide``), so that runs of one family with
 different options ``--merge`` into one table.
