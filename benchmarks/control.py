@@ -222,9 +222,31 @@ def run_one(
     return summary
 
 
-def check_same_protocol(run_dir: Path, job: tuple) -> None:
+def parse_frames(text: str | None, envs) -> dict:
+    """``--frames``: ``None`` (each env's budget), ``"N"`` (every env N steps) or
+    ``"env=N,..."`` (those envs N steps, the others their budget) -> ``{env: N}``."""
+    if not text:
+        return {}
+    if text.isdigit():
+        return dict.fromkeys(envs, int(text))
+    budgets = {}
+    for item in text.split(","):
+        env, _, n = item.partition("=")
+        if env not in ENVS or not n.isdigit() or int(n) <= 0:
+            raise SystemExit(
+                f"--frames {text!r}: give a positive int (every env) or env=N pairs with env in "
+                f"{sorted(ENVS)}, e.g. --frames mountaincar=30000"
+            )
+        budgets[env] = int(n)
+    return budgets
+
+
+def check_same_protocol(run_dir: Path, job: tuple) -> str:
     """A finished run is reused only if it ran with the overrides this sweep would give it
-    (budget, protocol, method): otherwise two protocols would mix in one table."""
+    (budget, protocol, method): otherwise two protocols would mix in one table. Returns
+    ``"reuse"``, or ``"extend"`` where the only difference is a smaller budget (the run goes on
+    from its last checkpoint: the recipe's ``collector.total_frames`` is not part of what a
+    checkpoint must match, and nothing else in a run depends on it)."""
     env, method, seed, frames, _, smoke, evidence = job
     _, planned = run_overrides(env, method, seed, frames, run_dir, smoke, evidence)
     recorded = json.loads((run_dir / "summary.json").read_text()).get("overrides", [])
@@ -233,6 +255,13 @@ def check_same_protocol(run_dir: Path, job: tuple) -> None:
         return [o for o in overrides if o != "resume=true" and not o.startswith("run_dir=")]
 
     planned, recorded = kept(planned), kept(recorded)
+    budget = [o for o in planned if o.startswith("collector.total_frames=")]
+    if planned != recorded and [o for o in planned if o not in budget] == [
+        o for o in recorded if not o.startswith("collector.total_frames=")
+    ]:
+        done = json.loads((run_dir / "summary.json").read_text())["frames"]
+        if done < frames:
+            return "extend"
     if planned != recorded:
         missing = [o for o in planned if o not in recorded]
         extra = [o for o in recorded if o not in planned]
@@ -241,6 +270,7 @@ def check_same_protocol(run_dir: Path, job: tuple) -> None:
             f"adds {missing}, the run had {extra}): a different budget or protocol — give this "
             "sweep its own --out, or delete the run to redo it"
         )
+    return "reuse"
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -511,7 +541,13 @@ def main(argv=None):
         "--sweep", default="gmve_g0.5,gmve_h3,gmve_fm", help="sweep methods ('' none)"
     )
     parser.add_argument("--seeds", default="0,1,2")
-    parser.add_argument("--frames", type=int, default=None, help="override every env's budget")
+    parser.add_argument(
+        "--frames",
+        default=None,
+        help="override every env's budget (an int), or some envs' (env=N,...: e.g. "
+        "mountaincar=30000); a finished run with a smaller budget and otherwise the same "
+        "overrides is extended from its last checkpoint",
+    )
     parser.add_argument(
         "--evidence",
         action="store_true",
@@ -528,8 +564,9 @@ def main(argv=None):
         for key, value in smoke.items():
             if getattr(args, key) == parser.get_default(key):
                 setattr(args, key, value)
-        args.frames = args.frames or 300
+        args.frames = args.frames or "300"
     envs, methods = args.envs.split(","), args.methods.split(",")
+    budgets = parse_frames(args.frames, envs)
     sweep = [m for m in args.sweep.split(",") if m]
     seeds = [int(s) for s in args.seeds.split(",")]
     for name in [*methods, *sweep]:
@@ -547,12 +584,12 @@ def main(argv=None):
     jobs = []
     for seed, env, method in plan:
         run_dir = out / "runs" / env / method / f"seed{seed}"
-        frames = args.frames or (EVIDENCE_FRAMES if args.evidence else ENVS[env]["frames"])
+        frames = budgets.get(env) or (EVIDENCE_FRAMES if args.evidence else ENVS[env]["frames"])
         job = (env, method, seed, frames, str(run_dir), args.smoke, args.evidence)
         if not (run_dir / "summary.json").exists():
             jobs.append(job)
-        elif not args.analyse_only:
-            check_same_protocol(run_dir, job)
+        elif not args.analyse_only and check_same_protocol(run_dir, job) == "extend":
+            jobs.append(job)
     start = time.perf_counter()
     if jobs and not args.analyse_only:
         where = args.address or f"a local Ray instance of {args.workers} CPU(s)"

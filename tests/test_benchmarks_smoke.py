@@ -86,12 +86,24 @@ def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypat
     stamp = summary.stat().st_mtime_ns
     runpy.run_path(str(BENCH / "control.py"), run_name="__main__")  # resumable: nothing to redo
     assert summary.stat().st_mtime_ns == stamp
-    # a finished run is never reused under another budget (two protocols in one table)
-    argv = ["control.py", "--smoke", "--frames", "400", "--out", str(tmp_path)]
+    # a finished run is never reused under a smaller budget (two protocols in one table)
+    argv = ["control.py", "--smoke", "--frames", "200", "--out", str(tmp_path)]
     monkeypatch.setattr(sys, "argv", argv)
-    with pytest.raises(SystemExit, match=r"finished under other overrides .*total_frames=400"):
+    with pytest.raises(SystemExit, match=r"finished under other overrides .*total_frames=200"):
         runpy.run_path(str(BENCH / "control.py"), run_name="__main__")
     assert summary.stat().st_mtime_ns == stamp
+    # ... and a larger one for one env extends it from its checkpoint, evaluations kept
+    before = (summary.parent / "curve.csv").read_text().splitlines()
+    argv = ["control.py", "--smoke", "--methods", "sac", "--seeds", "0"]
+    monkeypatch.setattr(sys, "argv", [*argv, "--frames", "pendulum=400", "--out", str(tmp_path)])
+    runpy.run_path(str(BENCH / "control.py"), run_name="__main__")
+    after = (summary.parent / "curve.csv").read_text().splitlines()
+    assert after[: len(before)] == before and after[-1].startswith("400,")
+    extended = json.loads(summary.read_text())
+    assert (extended["frames"], extended["resumed_from_frames"]) == (400, 300)
+    monkeypatch.setattr(sys, "argv", [*argv, "--frames", "cartpole=400", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="env=N pairs with env in"):
+        runpy.run_path(str(BENCH / "control.py"), run_name="__main__")
 
 
 def test_control_compares_with_the_baseline_on_the_seeds_both_finished(tmp_path, monkeypatch):
