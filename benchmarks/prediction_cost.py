@@ -18,6 +18,8 @@ kernels, overhead-bound) slows more than a wide field (a few large matrix produc
 round 3's 512 × 3 field measured 3.3× the flow's seconds where this estimate gives 5.4×.
 
     python benchmarks/prediction_cost.py --out docs/results/prediction_15/round4
+    python benchmarks/prediction_cost.py --costs docs/results/prediction_15/round4/cost.csv \
+        --summary results/prediction_15_r4_all/summary.csv   # reuse measured costs
     python benchmarks/prediction_cost.py --smoke
 """
 
@@ -26,6 +28,7 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -100,6 +103,19 @@ def measure(envs, fields, integration, smoke=False) -> list[dict]:
     return rows
 
 
+def timed_as(model: str, timed) -> str | None:
+    """The timed variant a run's model name is: itself, or the longest timed name it extends
+    with a tag that changes neither field nor integration (``fm_td2@w256x3m2s20k`` is
+    ``fm_td2@w256x3m2`` trained longer; ``flow_mle@c1250`` is ``flow_mle``); ``None`` when what
+    follows names another field (``@w…``) or integration (``m1``, ``e2``: not timed here)."""
+    best = None
+    for name in timed:
+        rest = model[len(name) :]
+        if model.startswith(name) and not re.match(r"@w|[me]\d", rest):
+            best = name if best is None or len(name) > len(best) else best
+    return best
+
+
 def estimated_time_ratios(costs: list[dict], summary_path: Path) -> list[dict]:
     """Per (env, γ, model) of a ``prediction.py`` summary whose model was timed here:
     per-update ratio × stop-update ratio, against that cell's ``flow_mle`` (the estimated
@@ -111,7 +127,8 @@ def estimated_time_ratios(costs: list[dict], summary_path: Path) -> list[dict]:
     out = []
     for r in summary:
         flow = stops.get((r["env"], r["gamma"], "flow_mle"))
-        ratio = per_update.get((r["env"], r["model"]))
+        timed = timed_as(r["model"], [m for e, m in per_update if e == r["env"]])
+        ratio = per_update.get((r["env"], timed))
         if flow and ratio is not None:
             out.append(
                 dict(
@@ -127,6 +144,9 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", default="pendulum,acrobot,reacher")
     parser.add_argument("--summary", default=None, help="a prediction.py summary.csv")
+    parser.add_argument(
+        "--costs", default=None, help="an earlier run's cost.csv: reuse it, measure nothing"
+    )
     parser.add_argument("--out", default=None, help="write cost.csv (and time.csv) here")
     parser.add_argument("--smoke", action="store_true")
     args = parser.parse_args(argv)
@@ -134,7 +154,14 @@ def main(argv=None):
     fields, integration = FIELDS, INTEGRATION
     if args.smoke:
         args.envs, fields, integration = "pendulum", ((16,),), INTEGRATION[:2]
-    costs = measure(args.envs.split(","), fields, integration, smoke=args.smoke)
+    if args.costs:
+        with open(args.costs) as f:
+            costs = [
+                {k: (v if k in ("env", "model") else float(v)) for k, v in r.items()}
+                for r in csv.DictReader(f)
+            ]
+    else:
+        costs = measure(args.envs.split(","), fields, integration, smoke=args.smoke)
     print(f"{'env':9s} {'model':22s} {'ms/update':>10s} {'÷ flow':>7s}")
     for r in costs:
         print(f"{r['env']:9s} {r['model']:22s} {r['ms_per_update']:10.1f} "

@@ -340,6 +340,11 @@ def test_prediction_cost_smoke_and_estimated_time_ratio(tmp_path, monkeypatch, c
     per_update = float(costs[2]["per_update_vs_flow"])
     assert times == {"flow_mle": 1.0, "fm_td2@w16x1m4": pytest.approx(per_update * 10000 / 7500)}
     assert "time ÷ flow ≈" in capsys.readouterr().out
+    # --costs reuses a cost.csv: the same ratios, nothing measured
+    again = tmp_path / "again"
+    prediction_cost.main(["--costs", str(tmp_path / "cost.csv"), "--summary", str(summary),
+                          "--out", str(again)])  # fmt: skip
+    assert (again / "time.csv").read_text() == (tmp_path / "time.csv").read_text()
 
 
 def _effective_gamma_of_the_smoke_run(out, horizon_out, per_start):

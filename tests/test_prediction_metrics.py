@@ -145,3 +145,16 @@ def test_effective_gamma_is_the_grid_point_whose_mean_rewards_match():
     g, mse = effective_gamma(np.array([-2.1, -1.4]), mc)
     assert g == 0.97 and mse[0.97] == pytest.approx((0.1**2 + 0.1**2) / 2)
     assert effective_gamma(mc[0.99], mc)[0] == 0.99
+
+
+def test_a_tagged_run_is_timed_as_the_variant_it_extends():
+    from prediction_cost import timed_as
+
+    timed = ["flow_mle", "fm_td2", "fm_td2@w256x3", "fm_td2@w256x3m2", "fm_td2@w256x3m4"]
+    assert timed_as("fm_td2@w256x3m2", timed) == "fm_td2@w256x3m2"
+    assert timed_as("fm_td2@w256x3m2s20k", timed) == "fm_td2@w256x3m2"  # trained longer
+    assert timed_as("fm_td2@w256x3c1250", timed) == "fm_td2@w256x3"  # 8 steps, curriculum
+    assert timed_as("flow_mle@c1250", timed) == "flow_mle"
+    assert timed_as("fm_td2@w256x3m1", timed) is None  # 1 step: not timed
+    assert timed_as("fm_td2@w512x3", timed) is None  # another field
+    assert timed_as("gan", timed) is None
