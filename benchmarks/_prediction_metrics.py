@@ -45,6 +45,7 @@ def evaluate_gamma_model(model, obs, act, truth, reward, actor, gamma, seed=0):
                 energy=float(energy_distance(x, y)),
                 sw2=float(sliced_wasserstein(x, y, 128, generator=g)),
                 spread=_spread_ratio(x, y),
+                **_coordinate_w1(x, y),
                 nll=float(nll[k]) if nll is not None else float("nan"),
                 value_model=float(v_model[k]),
                 value_mc=float(v_true[k]),
@@ -52,6 +53,14 @@ def evaluate_gamma_model(model, obs, act, truth, reward, actor, gamma, seed=0):
             )
         )
     return rows, samples.numpy()
+
+
+def _coordinate_w1(x: torch.Tensor, y: torch.Tensor) -> dict:
+    """``w1_d<i>``: the exact 1-D Wasserstein-1 distance of observation coordinate i between
+    the two equal-size sample sets (mean |sorted x_i − sorted y_i|): which coordinates an EMD
+    is made of (each ≤ the EMD, whose Euclidean cost couples them)."""
+    xs, ys = x.sort(0).values, y.sort(0).values
+    return {f"w1_d{i}": float(v) for i, v in enumerate((xs - ys).abs().mean(0))}
 
 
 def _spread_ratio(x: torch.Tensor, y: torch.Tensor) -> float:
@@ -175,6 +184,7 @@ def summarise(rows):
                 # metric have no spread column: NaN there
                 spread=float(np.median([r.get("spread", np.nan) for r in rs])),
                 nll=float(np.mean([r["nll"] for r in rs])),
+                **{k: float(np.mean([r[k] for r in rs])) for k in rs[0] if k.startswith("w1_d")},
                 value_mse=means["value_mse"],
                 # mean V̂ − V over starts: the shared part of the error (bias² ≤ value_mse)
                 value_bias=float(np.mean([r["value_model"] - r["value_mc"] for r in rs])),

@@ -38,6 +38,7 @@ def test_the_same_sample_set_scores_zero_and_an_independent_one_its_floor():
     same, _ = evaluate_gamma_model(EmpiricalOccupancy(first), obs, act, first, reward, actor, 0.9)
     assert all(r["emd"] == pytest.approx(0, abs=1e-9) for r in same)
     assert all(-0.05 < r["energy"] < 0 for r in same)
+    assert all(r[f"w1_d{i}"] == 0 for r in same for i in range(4))
     assert all(r["value_model"] == pytest.approx(r["value_mc"], rel=1e-6) for r in same)
     floor, _ = evaluate_gamma_model(EmpiricalOccupancy(second), obs, act, first, reward, actor, 0.9)
     emd = [r["emd"] for r in floor]
@@ -158,3 +159,16 @@ def test_a_tagged_run_is_timed_as_the_variant_it_extends():
     assert timed_as("fm_td2@w256x3m1", timed) is None  # 1 step: not timed
     assert timed_as("fm_td2@w512x3", timed) is None  # another field
     assert timed_as("gan", timed) is None
+
+
+def test_coordinate_w1_is_each_coordinates_shift():
+    """Shifting coordinate 1 by 0.5 moves its 1-D W1 by exactly 0.5 and no other coordinate's;
+    the EMD, whose cost couples coordinates, is at least each of them."""
+    obs, act, actor, reward = _inputs(k=2, n=128, d=3)
+    truth = torch.randn(2, 128, 3, generator=torch.Generator().manual_seed(3))
+    shifted = truth + torch.tensor([0.0, 0.5, 0.0])
+    rows, _ = evaluate_gamma_model(EmpiricalOccupancy(shifted), obs, act, truth, reward, actor, 0.9)
+    for r in rows:
+        assert r["w1_d1"] == pytest.approx(0.5, abs=1e-6)
+        assert r["w1_d0"] == pytest.approx(0, abs=1e-6) and r["w1_d2"] == pytest.approx(0, abs=1e-6)
+        assert r["emd"] >= max(r["w1_d0"], r["w1_d1"], r["w1_d2"]) - 1e-9
