@@ -246,7 +246,10 @@ def check_same_protocol(run_dir: Path, job: tuple) -> str:
     (budget, protocol, method): otherwise two protocols would mix in one table. Returns
     ``"reuse"``, or ``"extend"`` where the only difference is a smaller budget (the run goes on
     from its last checkpoint: the recipe's ``collector.total_frames`` is not part of what a
-    checkpoint must match, and nothing else in a run depends on it)."""
+    checkpoint must match). An extended run is the same protocol as a fresh longer one, not
+    the same trajectory: at the resume the collector starts a new episode (measured: a
+    300-frame smoke run extended to 400 and a fresh 400-frame run part at the evaluation
+    after 300 frames)."""
     env, method, seed, frames, _, smoke, evidence = job
     _, planned = run_overrides(env, method, seed, frames, run_dir, smoke, evidence)
     recorded = json.loads((run_dir / "summary.json").read_text()).get("overrides", [])
