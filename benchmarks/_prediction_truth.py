@@ -119,6 +119,13 @@ def prediction_reward(env: str):
     return reward_module_for(env)
 
 
+def start_order(data, seed: int) -> torch.Tensor:
+    """The buffer's transitions in the order start pairs are drawn from (a permutation seeded
+    by ``seed``): the first ``--starts`` are the reported starts, the next ``--val-starts`` the
+    validation ones — one function, so that every script scores the same starts."""
+    return torch.randperm(len(data), generator=torch.Generator().manual_seed(seed))
+
+
 # --------------------------------------------------------------------------- ground truth
 def _save_atomic(path: Path, array) -> None:
     """``np.save`` through a temporary file: concurrent runs never read a half-written cache."""

@@ -252,28 +252,27 @@ def check_same_protocol(run_dir: Path, job: tuple) -> str:
     after 300 frames)."""
     env, method, seed, frames, _, smoke, evidence = job
     _, planned = run_overrides(env, method, seed, frames, run_dir, smoke, evidence)
-    recorded = json.loads((run_dir / "summary.json").read_text()).get("overrides", [])
+    summary = json.loads((run_dir / "summary.json").read_text())
+    recorded = summary.get("overrides", [])
 
     def kept(overrides):  # where and whether it resumed say nothing about the protocol
         return [o for o in overrides if o != "resume=true" and not o.startswith("run_dir=")]
 
+    def unbudgeted(overrides):
+        return [o for o in overrides if not o.startswith("collector.total_frames=")]
+
     planned, recorded = kept(planned), kept(recorded)
-    budget = [o for o in planned if o.startswith("collector.total_frames=")]
-    if planned != recorded and [o for o in planned if o not in budget] == [
-        o for o in recorded if not o.startswith("collector.total_frames=")
-    ]:
-        done = json.loads((run_dir / "summary.json").read_text())["frames"]
-        if done < frames:
-            return "extend"
-    if planned != recorded:
-        missing = [o for o in planned if o not in recorded]
-        extra = [o for o in recorded if o not in planned]
-        raise SystemExit(
-            f"{run_dir} finished under other overrides than this sweep gives it (this sweep "
-            f"adds {missing}, the run had {extra}): a different budget or protocol — give this "
-            "sweep its own --out, or delete the run to redo it"
-        )
-    return "reuse"
+    if planned == recorded:
+        return "reuse"
+    if unbudgeted(planned) == unbudgeted(recorded) and summary["frames"] < frames:
+        return "extend"
+    missing = [o for o in planned if o not in recorded]
+    extra = [o for o in recorded if o not in planned]
+    raise SystemExit(
+        f"{run_dir} finished under other overrides than this sweep gives it (this sweep "
+        f"adds {missing}, the run had {extra}): a different budget or protocol — give this "
+        "sweep its own --out, or delete the run to redo it"
+    )
 
 
 def _write_atomic(path: Path, text: str) -> None:

@@ -119,6 +119,7 @@ from _prediction_truth import (  # noqa: E402
     ground_truth,
     load_policy,
     prediction_reward,
+    start_order,
 )
 from _runner import add_runner_arguments, ray_session, run_tasks  # noqa: E402
 
@@ -131,8 +132,7 @@ def cell_inputs(env, gamma, args) -> dict:
     with ``--converge`` the validation starts (disjoint from the reported ones) and theirs."""
     torch.set_num_threads(1)
     actor, data, policy_id = load_policy(env, policy_dir(args, env), args.policy_frames, args.smoke)
-    g = torch.Generator().manual_seed(args.seed)
-    idx = torch.randperm(len(data), generator=g)
+    idx = start_order(data, args.seed)
     out = dict(actor=actor, data=data, policy_id=policy_id)
     splits = [("", idx[: args.starts])]
     if args.converge:

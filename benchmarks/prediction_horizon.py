@@ -37,7 +37,13 @@ BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
 sys.path.insert(0, str(BENCH))
 from _csvio import write_csv  # noqa: E402
-from _prediction_truth import ground_truth, load_policy, prediction_reward, reward_pi  # noqa: E402
+from _prediction_truth import (  # noqa: E402
+    ground_truth,
+    load_policy,
+    prediction_reward,
+    reward_pi,
+    start_order,
+)
 
 
 def effective_gamma(rbar_model: np.ndarray, rbar_mc: dict[float, np.ndarray]) -> tuple:
@@ -74,7 +80,7 @@ def main(argv=None):
             raise SystemExit(f"{args.metrics} has no rows for env {env!r} at γ = {args.gamma}")
         policy_dir = Path(args.policy_dir.format(env=env))
         actor, data, policy_id = load_policy(env, policy_dir, args.policy_frames, args.smoke)
-        idx = torch.randperm(len(data), generator=torch.Generator().manual_seed(args.seed))
+        idx = start_order(data, args.seed)
         obs, act = data["observation"][idx[: args.starts]], data["action"][idx[: args.starts]]
         reward = prediction_reward(env)
         rbar_mc = {}
@@ -107,9 +113,7 @@ def main(argv=None):
                 f"r̄ MC(γ') " + " ".join(f"{g}:{rbar_mc[g][ks].mean():.4f}" for g in grid),
                 flush=True,
             )
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "horizon.csv", out_rows)
+    write_csv(Path(args.out) / "horizon.csv", out_rows)
 
 
 if __name__ == "__main__":
