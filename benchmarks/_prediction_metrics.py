@@ -148,6 +148,31 @@ def merge_rows(rows, path: Path) -> list[dict]:
     return merged
 
 
+def merge_curves(curve, path: Path, cells) -> list[dict]:
+    """``curve`` plus the validation-curve points of ``cells`` ((env, γ, model) triples) from
+    the ``curves.csv`` beside ``path`` (another run's metrics.csv), so that a merged table
+    keeps the curves of every model it reports. A run trained without ``--converge`` has no
+    curves.csv: nothing joins. Points of a cell ``curve`` already has are not added twice.
+    """
+    other = Path(path).with_name("curves.csv")
+    if not cells or not other.exists():
+        return list(curve)
+    have = {(p["env"], float(p["gamma"]), p["model"]) for p in curve}
+    with open(other) as f:
+        points = [
+            {k: (v if k in ("env", "model") else float(v)) for k, v in r.items() if v != ""}
+            for r in csv.DictReader(f)
+        ]
+    return [
+        *curve,
+        *(
+            p
+            for p in points
+            if (key := (p["env"], p["gamma"], p["model"])) in cells and key not in have
+        ),
+    ]
+
+
 def _ratio(a, b) -> float:
     return float(a / b) if b > 0 else float("nan")
 

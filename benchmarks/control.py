@@ -591,6 +591,12 @@ def main(argv=None):
         if not (run_dir / "summary.json").exists():
             jobs.append(job)
         elif not args.analyse_only and check_same_protocol(run_dir, job) == "extend":
+            if not (run_dir / "checkpoints" / "last.pt").exists():
+                print(
+                    f"{run_dir}: finished at a smaller budget but its checkpoint is gone "
+                    f"(checkpoints are not committed): it runs again from frame 0 to {frames}",
+                    flush=True,
+                )
             jobs.append(job)
     start = time.perf_counter()
     if jobs and not args.analyse_only:

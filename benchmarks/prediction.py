@@ -56,7 +56,8 @@ by side, and the time ratios they imply) and ``prediction_horizon.py`` (the disc
 model's values behave as).
 ``--save-models`` writes each trained module (loads into ``GammaMVEEstimator`` or ``--load``).
 ``--tag @wide`` renames a run's models (``fm_td2@wide``), so that runs of one family with
-different options ``--merge`` into one table.
+different options ``--merge`` into one table; ``--merge`` also joins the validation curves
+(the ``curves.csv`` beside each merged metrics.csv) into this run's curves.csv and figure.
 Reacher's value metric uses Reacher's own reward formula as a reward of the state
 (:func:`_prediction_truth.prediction_reward`).
 
@@ -99,6 +100,7 @@ from _prediction_metrics import (  # noqa: E402
     convergence_markdown,
     evaluate_gamma_model,
     mean_metrics,
+    merge_curves,
     merge_rows,
     summarise,
     summary_markdown,
@@ -430,13 +432,16 @@ def main(argv=None):
     cells = merge_cells(jobs, results, models, args.tag) if models else {}
     rows = [r for c in cells.values() for r in c["rows"]] + floors
     curve = [p for out_ in results.values() for p in out_["curve"]]
-    if curve:
-        write_csv(out / "curves.csv", curve)
-        plot_convergence(curve, out / "convergence.png")
     models = [name + args.tag for name in models]  # the names in every output from here on
     here = list(models)  # the models with samples (plots of samples show these)
     for path in args.merge:
+        before = {(r["env"], float(r["gamma"]), r["model"]) for r in rows}
         rows = merge_rows(rows, Path(path))
+        joined = {(r["env"], float(r["gamma"]), r["model"]) for r in rows} - before
+        curve = merge_curves(curve, Path(path), joined)
+    if curve:
+        write_csv(out / "curves.csv", curve)
+        plot_convergence(curve, out / "convergence.png")
     models = list(dict.fromkeys([*models, *(r["model"] for r in rows)]))
     if not rows:
         raise SystemExit("no models: give --models, --load or --merge")

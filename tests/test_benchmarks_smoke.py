@@ -263,6 +263,17 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
         ("0.9", "fm_td2@e2"),
     }
     assert (merged_out / "metrics_vs_gamma.png").stat().st_size > 0
+    assert not (merged_out / "curves.csv").exists()  # neither merged file has curves beside it
+    # a merged run keeps the validation curves of the run it merges (curves.csv beside it)
+    curves_out = tmp_path / "merged_curves"
+    argv_curves = ["prediction.py", "--models", "", "--out", str(curves_out)]
+    monkeypatch.setattr(sys, "argv", [*argv_curves, "--merge", str(out / "metrics.csv")])
+    runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
+    merged_curve = list(csv.DictReader(open(curves_out / "curves.csv")))
+    assert [(r["model"], *map(float, (r["gamma"], r["step"], r["emd"]))) for r in merged_curve] == [
+        (r["model"], *map(float, (r["gamma"], r["step"], r["emd"]))) for r in curve
+    ]
+    assert (curves_out / "convergence.png").stat().st_size > 0
     bad = write("bad.csv", lambda r: r["model"] == "fm_td2@e2", value_mc="12345.0")
     monkeypatch.setattr(sys, "argv", [*only, "--merge", bad])
     with pytest.raises(SystemExit, match="cannot compare"):

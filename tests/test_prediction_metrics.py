@@ -138,6 +138,38 @@ def test_merge_keeps_one_model_name_across_envs_and_this_runs_cells(tmp_path):
     assert len(merged) == 4 * 2
 
 
+def test_merge_curves_joins_the_curves_of_the_cells_that_joined(tmp_path):
+    """The validation curves beside a merged metrics.csv join for exactly the cells that
+    joined: not a cell this run already has (its own curve stays, once), not a cell the rows
+    did not take; a run without curves.csv adds nothing."""
+    from _csvio import write_csv
+    from _prediction_metrics import merge_curves
+
+    def points(env, model, emd):
+        return [
+            dict(step=s, seconds=s / 10, emd=emd, value_rel=0.5, env=env, gamma=0.99, model=model)
+            for s in (500, 1000)
+        ]
+
+    here = points("pendulum", "flow_mle", 1.0)
+    write_csv(tmp_path / "a" / "metrics.csv", [dict(env="x")])
+    write_csv(
+        tmp_path / "a" / "curves.csv",
+        points("pendulum", "flow_mle", 9.0) + points("pendulum", "fm", 2.0)
+        + points("acrobot", "fm", 3.0),
+    )  # fmt: skip
+    joined = {("pendulum", 0.99, "fm"), ("pendulum", 0.99, "flow_mle")}
+    merged = merge_curves(here, tmp_path / "a" / "metrics.csv", joined)
+    by_cell = {}
+    for p in merged:
+        by_cell.setdefault((p["env"], p["model"]), []).append((p["step"], p["emd"]))
+    assert by_cell == {
+        ("pendulum", "flow_mle"): [(500, 1.0), (1000, 1.0)],  # this run's, not a's 9.0
+        ("pendulum", "fm"): [(500.0, 2.0), (1000.0, 2.0)],
+    }  # acrobot fm: its rows did not join, so neither does its curve
+    assert merge_curves(here, tmp_path / "none" / "metrics.csv", joined) == here
+
+
 def test_effective_gamma_is_the_grid_point_whose_mean_rewards_match():
     import numpy as np
     from prediction_horizon import effective_gamma
