@@ -4,6 +4,7 @@ import csv
 import json
 import re
 import runpy
+import shutil
 import sys
 from pathlib import Path
 
@@ -47,7 +48,7 @@ def test_recipe_speed_smoke_writes_every_table(tmp_path, monkeypatch, capsys):
     assert len(tables["estimator"]) == 1 + 3 and len(tables["flow_bound"]) == 1 + 2
 
 
-def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypatch):
+def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypatch, capsys):
     """Two methods x two seeds on 300 frames, through the recipe; then a rerun skips them."""
     monkeypatch.setattr(sys, "argv", ["control.py", "--smoke", "--out", str(tmp_path)])
     monkeypatch.syspath_prepend(str(BENCH))
@@ -101,6 +102,27 @@ def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypat
     assert after[: len(before)] == before and after[-1].startswith("400,")
     extended = json.loads(summary.read_text())
     assert (extended["frames"], extended["resumed_from_frames"]) == (400, 300)
+    # ... and where the checkpoint is gone (a fresh clone: they are not committed), it says so
+    # and runs again from frame 0 — the same protocol, all of its evaluations new
+    shutil.rmtree(tmp_path / "runs" / "pendulum" / "sac" / "seed1" / "checkpoints")
+    capsys.readouterr()
+    argv1 = [
+        "control.py",
+        "--smoke",
+        "--methods",
+        "sac",
+        "--seeds",
+        "1",
+        "--frames",
+        "pendulum=400",
+    ]
+    monkeypatch.setattr(sys, "argv", [*argv1, "--out", str(tmp_path)])
+    runpy.run_path(str(BENCH / "control.py"), run_name="__main__")
+    assert "checkpoint is gone" in capsys.readouterr().out
+    rerun = json.loads(
+        (tmp_path / "runs" / "pendulum" / "sac" / "seed1" / "summary.json").read_text()
+    )
+    assert (rerun["frames"], rerun["resumed_from_frames"]) == (400, 0)
     monkeypatch.setattr(sys, "argv", [*argv, "--frames", "cartpole=400", "--out", str(tmp_path)])
     with pytest.raises(SystemExit, match="env=N pairs with env in"):
         runpy.run_path(str(BENCH / "control.py"), run_name="__main__")
