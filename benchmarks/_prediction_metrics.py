@@ -45,6 +45,7 @@ def evaluate_gamma_model(model, obs, act, truth, reward, actor, gamma, seed=0):
                 energy=float(energy_distance(x, y)),
                 sw2=float(sliced_wasserstein(x, y, 128, generator=g)),
                 spread=_spread_ratio(x, y),
+                **_coordinate_spread(x, y),
                 **_coordinate_w1(x, y),
                 nll=float(nll[k]) if nll is not None else float("nan"),
                 value_model=float(v_model[k]),
@@ -61,6 +62,15 @@ def _coordinate_w1(x: torch.Tensor, y: torch.Tensor) -> dict:
     is made of (each ≤ the EMD, whose Euclidean cost couples them)."""
     xs, ys = x.sort(0).values, y.sort(0).values
     return {f"w1_d{i}": float(v) for i, v in enumerate((xs - ys).abs().mean(0))}
+
+
+def _coordinate_spread(x: torch.Tensor, y: torch.Tensor) -> dict:
+    """``spread_d<i>``: Var(x_i) / Var(y_i), the model samples' variance of observation
+    coordinate i over the ground truth's (which coordinates a ``spread`` below or above 1
+    comes from); NaN where the truth does not vary in that coordinate."""
+    truth = y.var(0)
+    ratio = torch.where(truth > 0, x.var(0) / truth, torch.full_like(truth, float("nan")))
+    return {f"spread_d{i}": float(v) for i, v in enumerate(ratio)}
 
 
 def _spread_ratio(x: torch.Tensor, y: torch.Tensor) -> float:
@@ -210,6 +220,12 @@ def summarise(rows):
                 spread=float(np.median([r.get("spread", np.nan) for r in rs])),
                 nll=float(np.mean([r["nll"] for r in rs])),
                 **{k: float(np.mean([r[k] for r in rs])) for k in rs[0] if k.startswith("w1_d")},
+                # per coordinate, the median over starts as for ``spread``
+                **{
+                    k: float(np.median([r[k] for r in rs]))
+                    for k in rs[0]
+                    if k.startswith("spread_d")
+                },
                 value_mse=means["value_mse"],
                 # mean V̂ − V over starts: the shared part of the error (bias² ≤ value_mse)
                 value_bias=float(np.mean([r["value_model"] - r["value_mc"] for r in rs])),

@@ -50,7 +50,8 @@ value MSE 7.9e4 → 733, at 4.3× the training time — README, issue 15's third
 field with ``--fm-steps 2`` is better than with 8 and cheaper per update than the spline
 flow — the fourth round). ``--floor`` scores a second exact sample set of the reported starts
 as the model ``monte_carlo`` (each metric's sampling floor); ``summary.csv`` also has
-``spread`` (median over starts of tr Cov(model samples) / tr Cov(truth)) and ``value_bias``
+``spread`` (median over starts of tr Cov(model samples) / tr Cov(truth)), ``spread_d<i>``
+(the same for coordinate i's variance), ``w1_d<i>`` (coordinate i's 1-D W1) and ``value_bias``
 (mean V̂ − V). Beside this script: ``prediction_cost.py`` (ms per update of each model, side
 by side, and the time ratios they imply) and ``prediction_horizon.py`` (the discount a
 model's values behave as).

@@ -103,6 +103,8 @@ def test_spread_and_value_bias_show_an_over_dispersed_model():
         rows += rs
     summary = {r["model"]: r for r in summarise(rows)}
     assert summary["wide"]["spread"] == pytest.approx(4.0, rel=1e-5)
+    for i in range(4):  # each coordinate twice as far: each variance 4x
+        assert summary["wide"][f"spread_d{i}"] == pytest.approx(4.0, rel=1e-5)
     assert summary[FLOOR_MODEL]["spread"] == pytest.approx(1.0, abs=0.1)
     tr_cov = float(first.var(1, correction=0).sum(-1).mean())  # ≈ 4 · 0.25
     assert summary["wide"]["value_bias"] == pytest.approx(-3 * tr_cov / 0.1, rel=1e-4)
@@ -193,14 +195,22 @@ def test_a_tagged_run_is_timed_as_the_variant_it_extends():
     assert timed_as("gan", timed) is None
 
 
-def test_coordinate_w1_is_each_coordinates_shift():
-    """Shifting coordinate 1 by 0.5 moves its 1-D W1 by exactly 0.5 and no other coordinate's;
-    the EMD, whose cost couples coordinates, is at least each of them."""
+def test_coordinate_w1_is_each_coordinates_shift_and_spread_its_variance():
+    """Shifting coordinate 1 by 0.5 moves its 1-D W1 by exactly 0.5 and no other coordinate's
+    (and no variance); the EMD, whose cost couples coordinates, is at least each of them.
+    Widening one coordinate about its mean scales that coordinate's spread alone."""
     obs, act, actor, reward = _inputs(k=2, n=128, d=3)
     truth = torch.randn(2, 128, 3, generator=torch.Generator().manual_seed(3))
     shifted = truth + torch.tensor([0.0, 0.5, 0.0])
     rows, _ = evaluate_gamma_model(EmpiricalOccupancy(shifted), obs, act, truth, reward, actor, 0.9)
     for r in rows:
         assert r["w1_d1"] == pytest.approx(0.5, abs=1e-6)
+        assert [r[f"spread_d{i}"] for i in range(3)] == pytest.approx([1.0, 1.0, 1.0])  # a shift
         assert r["w1_d0"] == pytest.approx(0, abs=1e-6) and r["w1_d2"] == pytest.approx(0, abs=1e-6)
         assert r["emd"] >= max(r["w1_d0"], r["w1_d1"], r["w1_d2"]) - 1e-9
+    # coordinate 2 three times as far from its mean: its variance 9x, the others unchanged
+    mean = truth.mean(1, keepdim=True)
+    wide = truth + (truth - mean) * torch.tensor([0.0, 0.0, 2.0])
+    rows, _ = evaluate_gamma_model(EmpiricalOccupancy(wide), obs, act, truth, reward, actor, 0.9)
+    for r in rows:
+        assert [r[f"spread_d{i}"] for i in range(3)] == pytest.approx([1.0, 1.0, 9.0], rel=1e-5)
