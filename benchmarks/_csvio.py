@@ -1,4 +1,4 @@
-"""Writing the benchmarks' CSV outputs."""
+"""Writing the benchmarks' CSV outputs, and reading their numeric rows back."""
 
 from __future__ import annotations
 
@@ -18,3 +18,15 @@ def write_csv(path: Path, rows: list[dict]) -> None:
         writer = csv.DictWriter(f, fieldnames=fields, restval="")
         writer.writeheader()
         writer.writerows(rows)
+
+
+def parse_row(row: dict, text=("env", "model")) -> dict:
+    """A ``csv.DictReader`` row with every column but ``text`` as a float; empty cells (a
+    column an older writer did not have) are left out."""
+    return {k: (v if k in text else float(v)) for k, v in row.items() if v != ""}
+
+
+def read_rows(path: Path, text=("env", "model")) -> list[dict]:
+    """Every row of the CSV at ``path``, parsed by :func:`parse_row`."""
+    with open(path) as f:
+        return [parse_row(r, text) for r in csv.DictReader(f)]

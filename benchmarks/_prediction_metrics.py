@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from _csvio import parse_row, read_rows
 from _prediction_truth import FLOOR_MODEL, _save_atomic, numpy_policy, reward_pi, sample_actions
 from tensordict import TensorDict
 
@@ -147,7 +148,7 @@ def merge_rows(rows, path: Path) -> list[dict]:
                 )
             checked += 1
         merged.append(
-            {k: (v if k in ("env", "model") else float(v)) for k, v in r.items() if v != ""}
+            parse_row(r)
             | {"gamma": key[1], "start": key[2], "train_steps": int(float(r["train_steps"]))}
         )
     if rows and len(merged) > len(rows) and not checked:
@@ -168,11 +169,7 @@ def merge_curves(curve, path: Path, cells) -> list[dict]:
     if not cells or not other.exists():
         return list(curve)
     have = {(p["env"], float(p["gamma"]), p["model"]) for p in curve}
-    with open(other) as f:
-        points = [
-            {k: (v if k in ("env", "model") else float(v)) for k, v in r.items() if v != ""}
-            for r in csv.DictReader(f)
-        ]
+    points = read_rows(other)
     return [
         *curve,
         *(

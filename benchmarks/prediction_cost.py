@@ -39,7 +39,7 @@ from tensordict.nn import TensorDictModule  # noqa: E402
 
 BENCH = Path(__file__).resolve().parent
 sys.path.insert(0, str(BENCH))
-from _csvio import write_csv  # noqa: E402
+from _csvio import read_rows, write_csv  # noqa: E402
 from _prediction_models import FM_DEFAULTS, MODELS  # noqa: E402
 from _sac_setup import transitions  # noqa: E402
 from _timing import interleaved_ms  # noqa: E402
@@ -155,11 +155,7 @@ def main(argv=None):
     if args.smoke:
         args.envs, fields, integration = "pendulum", ((16,),), INTEGRATION[:2]
     if args.costs:
-        with open(args.costs) as f:
-            costs = [
-                {k: (v if k in ("env", "model") else float(v)) for k, v in r.items()}
-                for r in csv.DictReader(f)
-            ]
+        costs = read_rows(Path(args.costs))
     else:
         costs = measure(args.envs.split(","), fields, integration, smoke=args.smoke)
     print(f"{'env':9s} {'model':22s} {'ms/update':>10s} {'÷ flow':>7s}")
