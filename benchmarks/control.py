@@ -194,6 +194,8 @@ def run_one(
 ) -> dict:
     """One recipe run (a Ray task): holds the run directory's lock while it trains — resuming
     from its checkpoint if an earlier attempt left one — and writes curve.csv and summary.json.
+    A run that another sweep on the same ``--out`` finished after this one planned it is not run
+    again: its summary is returned as it is, with ``reused=True``.
     """
     os.environ["TQDM_DISABLE"] = "1"
     import torch
@@ -206,6 +208,11 @@ def run_one(
 
     run_dir = Path(run_dir)
     with RunDirLock(run_dir):  # taken before the resume check: no other writer from here on
+        job = (env, method, seed, frames, str(run_dir), smoke, evidence)
+        if (run_dir / "summary.json").exists() and check_same_protocol(run_dir, job) == "reuse":
+            # finished by another sweep on this --out after this one planned it: resuming would
+            # "train" from its last frame and overwrite its summary (wall time, resume point)
+            return {**json.loads((run_dir / "summary.json").read_text()), "reused": True}
         name, overrides = run_overrides(env, method, seed, frames, run_dir, smoke, evidence)
         with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
             cfg = compose(name, overrides=overrides)
@@ -604,6 +611,8 @@ def main(argv=None):
         print(f"{len(jobs)} runs to do, on {where}", flush=True)
         for _, s in run_tasks(run_one, jobs, workers=args.workers, address=args.address):
             resumed = f", resumed at {s['resumed_from_frames']}" if s["resumed_from_frames"] else ""
+            if s.get("reused"):
+                resumed += "; finished meanwhile by another sweep, kept as it was"
             print(
                 f"[{time.perf_counter() - start:6.0f} s] {s['env']:12s} {s['method']:10s} "
                 f"seed {s['seed']}: final {s['final_eval_return']:.1f} "

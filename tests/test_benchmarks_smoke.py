@@ -402,3 +402,25 @@ def _effective_gamma_of_the_smoke_run(out, horizon_out, per_start):
         prediction_horizon.main([*argv, "--seed", "1"])
     with pytest.raises(SystemExit, match="must contain the trained --gamma 0.9"):
         prediction_horizon.main([*argv, "--grid", "0.5"])
+
+
+def test_control_run_finished_meanwhile_by_another_sweep_is_kept_as_it_is(tmp_path, monkeypatch):
+    """Two sweeps on one --out plan their runs at start; when one reaches a run the other has
+    finished since, it returns that run's summary instead of resuming it from its last frame
+    (which would rewrite its summary.json). A finished run under other overrides still fails."""
+    monkeypatch.syspath_prepend(str(BENCH))
+    import control
+
+    run = tmp_path / "runs" / "acrobot" / "sac" / "seed0"
+    run.mkdir(parents=True)
+    _, planned = control.run_overrides("acrobot", "sac", 0, 2000, run, False, evidence=True)
+    summary = dict(frames=2000, final_eval_return=-41.0, wall_time_s=966.0, resumed_from_frames=0)
+    summary.update(env="acrobot", method="sac", seed=0, overrides=planned)
+    (run / "summary.json").write_text(json.dumps(summary))
+    before = (run / "summary.json").read_text()
+    got = control.run_one("acrobot", "sac", 0, 2000, str(run), False, evidence=True)
+    assert got == {**summary, "reused": True}
+    assert (run / "summary.json").read_text() == before
+    assert sorted(p.name for p in run.iterdir()) == [".lock", "summary.json"]  # nothing trained
+    with pytest.raises(SystemExit, match="other overrides"):  # a smaller budget: not this run
+        control.run_one("acrobot", "sac", 0, 1000, str(run), False, evidence=True)
