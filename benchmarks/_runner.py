@@ -70,7 +70,12 @@ def _one_thread(fn: Callable, *args):
     import torch
 
     torch.set_num_threads(1)
-    return fn(*args)
+    try:
+        return fn(*args)
+    except SystemExit as err:
+        # In a Ray task SystemExit ends the worker: Ray retries the task, then raises a bare
+        # WorkerCrashedError without the message. Raised as an error, it reaches the driver.
+        raise RuntimeError(str(err)) from None
 
 
 def run_tasks(
@@ -84,8 +89,9 @@ def run_tasks(
     """Run ``fn(*job)`` for every job as a Ray task; yield ``(job, result)`` as each finishes.
 
     ``fn`` must be importable or picklable (module-level). A task's exception is raised here,
-    with the task's traceback; the other tasks are cancelled then. Ray is started here (and
-    shut down at the end) unless it already runs in this process.
+    with the task's traceback (a ``SystemExit`` as a ``RuntimeError`` with its message, not as
+    the crash of the worker it would be in Ray); the other tasks are cancelled then. Ray is
+    started here (and shut down at the end) unless it already runs in this process.
 
     Example:
         >>> sorted(r for _, r in run_tasks(pow, [(2, 3), (3, 2)], workers=1))

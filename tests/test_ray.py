@@ -111,6 +111,19 @@ def test_bad_collector_backend_is_refused(tmp_path):
 
 
 # ------------------------------------------------------------ sweep: kill and resume
+def test_a_task_that_exits_reaches_the_driver_with_its_message():
+    """A sweep task's SystemExit (e.g. a run finished under other overrides) would end its Ray
+    worker, be retried and surface as a bare WorkerCrashedError; the runner raises it as an
+    error with the message instead, without retrying."""
+    pytest.importorskip("ray")
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from _runner import run_tasks
+
+    with pytest.raises(Exception, match="other overrides: stop") as err:
+        list(run_tasks(sys.exit, [("other overrides: stop",)], workers=1))
+    assert isinstance(err.value, RuntimeError)
+
+
 def _checkpoint_frames(run_dir: Path) -> int:
     path = run_dir / "checkpoints" / "last.pt"
     return torch.load(path, weights_only=False)["frames"] if path.exists() else 0
