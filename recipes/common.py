@@ -26,6 +26,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, ValueEstimators
 from torchrl.record.loggers import get_logger
+from torchrl.weight_update import SharedMemWeightSyncScheme
 from tqdm import tqdm
 
 from torchrl_gamma import (
@@ -364,7 +365,7 @@ def _make_estimator(cfg: DictConfig, parts: Parts, gamma_model, reward) -> Gamma
 
 
 def compile_parts(parts: Parts, backend: str = "inductor", sac_loss: bool = False) -> None:
-    """``compile=true``: ``torch.compile`` what pays off, in place (see README, Speed).
+    """``compile=true``: ``torch.compile`` what pays off, in place (see docs/results/speed.md).
 
     * the γ-model's pure-tensor kernels (:meth:`GammaModelModule.compile_kernels`: the flow's
       coupling stack, the flow-matching field, ...), one graph each, no graph break: they are
@@ -596,8 +597,22 @@ def make_collector(cfg, make_env_fn, actor, total_frames, init_random_frames, de
         collector.update_policy_weights_()
         return collector
     if c.num_workers > 1:
-        return MultiSyncCollector(workers, actor, **kwargs)
+        return MultiSyncCollector(
+            workers, actor, weight_sync_schemes=weight_sync_schemes(), **kwargs
+        )
     return Collector(make_env_fn(), actor, auto_register_policy_transforms=True, **kwargs)
+
+
+def weight_sync_schemes() -> dict:
+    """How the multi-process collector's workers get the policy's weights: atomically.
+
+    Each worker keeps a private copy of the policy and takes new weights only when the loop
+    calls ``collector.update_policy_weights_()`` (after every round of updates), between two of
+    its policy calls, so that a collected batch is acted by one version of the policy. TorchRL's
+    default until 0.16 (``atomic=False``) binds the workers to the trainer's own parameters, so
+    that an optimiser step lands while a worker acts; 0.16 makes ``atomic=True`` the default.
+    """
+    return {"policy": SharedMemWeightSyncScheme(atomic=True)}
 
 
 @torch.no_grad()

@@ -3,7 +3,7 @@
 ``recorded_updates(overrides)`` builds the recipe's parts (default network sizes), fills a
 replay buffer from a seeded random-action Pendulum rollout and returns the metrics of a few
 updates (TD(0) warm-up, then γ-MVE targets). ``tests/data/update_golden.json`` holds what the
-implementation of commit 3d87849 (before the speed work of issue 12) returned; regenerate it
+implementation of commit 3d87849 (before the speed work) returned; regenerate it
 only when a change is *meant* to change results:
 
     python tests/_update_fixture.py --write

@@ -229,7 +229,7 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     assert (out / "ground_truth").is_dir() and any((out / "ground_truth").iterdir())
     # a second run (the flow-matching model) joins the first one's numbers with --merge
     (tmp_path / "first.csv").write_text((out / "metrics.csv").read_text())
-    # ... trained to convergence with the new options, and saved (issue 15)
+    # ... trained to convergence with the new options, and saved
     converge = ["--converge", "--save-models", "--tau-end", "0.01", "--curriculum-steps", "2"]
     fm = ["--fm-steps", "2", "--fm-method", "euler", "--fm-frequencies", "0", "--tag", "@e2"]
     monkeypatch.setattr(

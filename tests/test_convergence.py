@@ -1,4 +1,4 @@
-"""The prediction benchmark's convergence loop (issue 15): stopping rule, target-rate
+"""The prediction benchmark's convergence loop: stopping rule, target-rate
 schedule, best-state restore, training time without evaluation time."""
 
 import math

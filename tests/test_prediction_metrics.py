@@ -1,4 +1,4 @@
-"""The prediction benchmark's metrics (issue 15): the sampling floor (a second exact sample set
+"""The prediction benchmark's metrics: the sampling floor (a second exact sample set
 scored as a model), spread and value bias, the detail table, and merging runs."""
 
 import re
@@ -114,7 +114,7 @@ def test_spread_and_value_bias_show_an_over_dispersed_model():
 
 def test_merge_keeps_one_model_name_across_envs_and_this_runs_cells(tmp_path):
     """A model name merged from several runs joins in every (env, γ) cell it was run in (one
-    run per env, as issue 15's fourth round merged them); a cell this run already has keeps
+    run per env, as a later run merged them); a cell this run already has keeps
     this run's rows."""
     from _csvio import write_csv
     from _prediction_metrics import merge_rows

@@ -1,4 +1,4 @@
-"""Scaling out on Ray (issue 14): the sweep runner's kill-and-resume, the run-directory lock,
+"""Scaling out on Ray: the sweep runner's kill-and-resume, the run-directory lock,
 and the recipe's RayCollector backend. A local Ray instance of 2 CPUs, as CI has."""
 
 import json

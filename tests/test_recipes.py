@@ -361,3 +361,39 @@ def test_evaluation_reports_the_fraction_of_episodes_that_reach_the_goal():
     assert goal == 1.0 and ret > -200
     ret, goal = common.evaluate(env, idle, episodes=1)
     assert goal == 0.0 and ret < -400
+
+
+class _ConstantAction(torch.nn.Module):
+    """A policy whose action is its one parameter: what a worker acts with shows its weights."""
+
+    def __init__(self):
+        super().__init__()
+        self.value = torch.nn.Parameter(torch.full((1,), 0.5))
+
+    def forward(self, observation):
+        return self.value.expand(*observation.shape[:-1], 1)
+
+
+def test_multi_process_workers_act_with_the_weights_of_the_last_update_policy_weights():
+    """collector.num_workers=2: a weight change reaches the workers at update_policy_weights_()
+    and not before (atomic weight sync), so a batch is acted by one version of the policy."""
+    from tensordict.nn import TensorDictModule
+
+    cfg = config(overrides=["collector.num_workers=2", "collector.frames_per_batch=20"])
+    actor = TensorDictModule(_ConstantAction(), ["observation"], ["action"])
+    collector = common.make_collector(
+        cfg, lambda: make_env("pendulum", seed=0), actor, total_frames=-1,
+        init_random_frames=0, device=torch.device("cpu"),
+    )
+    try:
+        batches = iter(collector)
+        assert torch.all(next(batches)["action"] == 0.5)
+        with torch.no_grad():
+            actor.module.value.fill_(-0.5)  # an optimiser step, not yet sent
+        for _ in range(2):  # the workers may have started the next batch already
+            assert torch.all(next(batches)["action"] == 0.5)
+        collector.update_policy_weights_()
+        next(batches)  # at most one batch begun before the update
+        assert torch.all(next(batches)["action"] == -0.5)
+    finally:
+        collector.shutdown()

@@ -1,4 +1,4 @@
-"""The recipe's update step gives the same losses as before the speed work (issue 12).
+"""The recipe's update step gives the same losses as before the speed work.
 
 `tests/data/update_golden.json` was recorded with the implementation of commit 3d87849 (see
 `tests/_update_fixture.py`). Every optimisation since must reproduce those metrics for the same

@@ -9,7 +9,7 @@ name: sac_gmve            # run name prefix
 value_target: gmve        # gmve: γ-MVE targets (GammaMVEEstimator); td0: SAC's own TD(0) targets
 seed: 0
 device: auto              # auto (CUDA if present) | cpu | cuda
-compile: false            # torch.compile the γ-model's kernels and the SAC loss (README: Speed)
+compile: false            # torch.compile the γ-model's kernels and the SAC loss (docs/results/speed.md)
 compile_backend: inductor # torch.compile backend (eager: dynamo only, to debug graph breaks)
 compile_sac_loss: false   # with compile: also the SAC loss (slower on CPU, measured; try on GPU)
 resume: false             # continue from ${run_dir}/checkpoints/last.pt
@@ -53,8 +53,8 @@ gmve:
   reward_lr: 1.0e-3
   warmup_updates: 2000    # TD(0) targets until the γ-model has had this many updates
   switch_on_updates: 0    # then mix TD(0) out linearly over this many updates (0: at once)
-  # Default chosen by measurement (issue 13, README "Evidence"): STEVE's weights were the only
-  # setting at or above SAC's mean AUC on both Pendulum and Acrobot over 5 seeds. The paper's
+  # Default chosen by measurement (docs/results/control.md, docs/ablations.md): STEVE's weights
+  # were the only setting at or above SAC's mean AUC on both Pendulum and Acrobot over 5 seeds. The paper's
   # setting is horizon_weighting=none num_samples=1 (benchmarks/control.py: gmve_paper).
   horizon_weighting: inverse_variance
                           # none: the H-step γ-MVE value | mean: mean of horizons 0..H (MVE) |

@@ -1,0 +1,138 @@
+"""The front door holds: every relative link in README.md and docs/**/*.md resolves, every
+``#anchor`` names a heading of its target, and the API site builds with ``mkdocs build --strict``.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import unicodedata
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = sorted([ROOT / "README.md", ROOT / "CHANGELOG.md", *(ROOT / "docs").rglob("*.md")])
+PAGES = [p for p in PAGES if p.exists()]
+
+_FENCE = re.compile(r"^(```|~~~).*?^\1", re.S | re.M)
+_INLINE_CODE = re.compile(r"`[^`\n]*`")
+# [text](target "title") and ![alt](target); the target ends at whitespace or ')'
+_LINK = re.compile(r"!?\[(?:[^\[\]]|\[[^\]]*\])*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+_HEADING = re.compile(r"^(#{1,6})\s+(.*?)\s*#*\s*$", re.M)
+_HTML_ID = re.compile(r"<a\s+(?:name|id)=\"([^\"]+)\"")
+
+
+def _strip_code(text: str) -> str:
+    return _INLINE_CODE.sub("", _FENCE.sub("", text))
+
+
+def github_slug(heading: str) -> str:
+    """GitHub's anchor for a heading: lowercase, punctuation other than ``-``/``_`` dropped,
+    each space a hyphen (no collapsing).
+
+    >>> github_slug("Running on a cluster (Ray)")
+    'running-on-a-cluster-ray'
+    >>> github_slug("Speed: `benchmarks/recipe_speed.py`")
+    'speed-benchmarksrecipe_speedpy'
+    """
+    text = re.sub(r"<[^>]+>", "", heading).strip().lower()
+    text = "".join(c for c in text if c.isalnum() or c in " -_")
+    return text.replace(" ", "-")
+
+
+def markdown_slug(heading: str) -> str:
+    """Python-Markdown's ``toc`` anchor (what the MkDocs site uses): ASCII-folded, punctuation
+    dropped, runs of spaces and hyphens one hyphen.
+
+    >>> markdown_slug("γ-MVE at SAC's cost")
+    'mve-at-sacs-cost'
+    """
+    text = unicodedata.normalize("NFKD", re.sub(r"<[^>]+>", "", heading))
+    text = text.encode("ascii", "ignore").decode("ascii")
+    text = re.sub(r"[^\w\s-]", "", text).strip().lower()
+    return re.sub(r"[-\s]+", "-", text)
+
+
+def anchors(page: Path) -> set[str]:
+    """Every anchor a link may name in ``page``: its headings under both slug rules (with
+    GitHub's ``-1``, ``-2`` suffixes for repeats) and explicit ``<a id=...>`` targets."""
+    text = _FENCE.sub("", page.read_text(encoding="utf-8"))
+    found: set[str] = set(_HTML_ID.findall(text))
+    seen: dict[str, int] = {}
+    for _, title in _HEADING.findall(text):
+        title = title.replace("`", "")
+        for slug in {github_slug(title), markdown_slug(title)}:
+            n = seen.get(slug, 0)
+            found.add(slug if n == 0 else f"{slug}-{n}")
+            found.add(f"{slug}_{n}")  # Python-Markdown's suffix for repeats
+            seen[slug] = n + 1
+    return found
+
+
+def links(page: Path) -> list[str]:
+    return _LINK.findall(_strip_code(page.read_text(encoding="utf-8")))
+
+
+def broken_links(page: Path) -> list[str]:
+    """The links of ``page`` that do not resolve, each with the reason."""
+    bad = []
+    for target in links(page):
+        if re.match(r"^[a-z][a-z0-9+.-]*:", target):  # http:, https:, mailto: ...
+            continue
+        path, _, anchor = target.partition("#")
+        dest = page if not path else (page.parent / path).resolve()
+        if not dest.exists():
+            bad.append(f"{target}: no file {dest.relative_to(ROOT) if dest.is_relative_to(ROOT) else dest}")
+            continue
+        if anchor and dest.suffix == ".md" and anchor not in anchors(dest):
+            bad.append(f"{target}: no heading #{anchor} in {dest.relative_to(ROOT)}")
+    return bad
+
+
+def test_the_pages_exist():
+    names = {p.relative_to(ROOT).as_posix() for p in PAGES}
+    for page in ("README.md", "CHANGELOG.md", "docs/index.md", "docs/guide.md", "docs/recipes.md",
+                 "docs/ablations.md", "docs/results/control.md", "docs/results/prediction.md",
+                 "docs/results/speed.md"):
+        assert page in names, f"{page} is missing"
+
+
+def test_readme_is_a_front_door():
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= 250, f"README.md has {len(lines)} lines; the front door holds at most 250"
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_every_relative_link_and_anchor_resolves(page):
+    assert broken_links(page) == []
+
+
+def test_the_link_checker_can_fail(tmp_path):
+    (tmp_path / "a.md").write_text("# Title here\n\ntext\n", encoding="utf-8")
+    page = tmp_path / "b.md"
+    page.write_text(
+        "[ok](a.md) [ok](a.md#title-here) [file](missing.md) [anchor](a.md#nope) "
+        "[self](#nowhere) [web](https://example.org) `[code](missing2.md)`\n"
+        "```\n[fenced](missing3.md)\n```\n",
+        encoding="utf-8",
+    )
+    global ROOT
+    root, ROOT = ROOT, tmp_path
+    try:
+        bad = broken_links(page)
+    finally:
+        ROOT = root
+    assert [b.split(":")[0] for b in bad] == ["missing.md", "a.md#nope", "#nowhere"]
+
+
+def test_mkdocs_build_strict(tmp_path):
+    """The API site builds with every docstring and page, warnings as errors."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    api = (tmp_path / "site" / "api" / "value" / "index.html").read_text(encoding="utf-8")
+    assert "GammaMVEEstimator" in api  # the docstrings were rendered, not just the page titles
