@@ -75,8 +75,8 @@ def links(page: Path) -> list[str]:
     return _LINK.findall(_strip_code(page.read_text(encoding="utf-8")))
 
 
-def broken_links(page: Path) -> list[str]:
-    """The links of ``page`` that do not resolve, each with the reason."""
+def broken_links(page: Path, root: Path = ROOT) -> list[str]:
+    """The links of ``page`` that do not resolve, each with the reason (paths from ``root``)."""
     bad = []
     for target in links(page):
         if re.match(r"^[a-z][a-z0-9+.-]*:", target):  # http:, https:, mailto: ...
@@ -84,18 +84,27 @@ def broken_links(page: Path) -> list[str]:
         path, _, anchor = target.partition("#")
         dest = page if not path else (page.parent / path).resolve()
         if not dest.exists():
-            bad.append(f"{target}: no file {dest.relative_to(ROOT) if dest.is_relative_to(ROOT) else dest}")
+            where = dest.relative_to(root) if dest.is_relative_to(root) else dest
+            bad.append(f"{target}: no file {where}")
             continue
         if anchor and dest.suffix == ".md" and anchor not in anchors(dest):
-            bad.append(f"{target}: no heading #{anchor} in {dest.relative_to(ROOT)}")
+            bad.append(f"{target}: no heading #{anchor} in {dest.relative_to(root)}")
     return bad
 
 
 def test_the_pages_exist():
     names = {p.relative_to(ROOT).as_posix() for p in PAGES}
-    for page in ("README.md", "CHANGELOG.md", "docs/index.md", "docs/guide.md", "docs/recipes.md",
-                 "docs/ablations.md", "docs/results/control.md", "docs/results/prediction.md",
-                 "docs/results/speed.md"):
+    for page in (
+        "README.md",
+        "CHANGELOG.md",
+        "docs/index.md",
+        "docs/guide.md",
+        "docs/recipes.md",
+        "docs/ablations.md",
+        "docs/results/control.md",
+        "docs/results/prediction.md",
+        "docs/results/speed.md",
+    ):
         assert page in names, f"{page} is missing"
 
 
@@ -118,12 +127,7 @@ def test_the_link_checker_can_fail(tmp_path):
         "```\n[fenced](missing3.md)\n```\n",
         encoding="utf-8",
     )
-    global ROOT
-    root, ROOT = ROOT, tmp_path
-    try:
-        bad = broken_links(page)
-    finally:
-        ROOT = root
+    bad = broken_links(page, root=tmp_path)
     assert [b.split(":")[0] for b in bad] == ["missing.md", "a.md#nope", "#nowhere"]
 
 
@@ -131,7 +135,10 @@ def test_mkdocs_build_strict(tmp_path):
     """The API site builds with every docstring and page, warnings as errors."""
     proc = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
-        cwd=ROOT, capture_output=True, text=True, timeout=600,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
     api = (tmp_path / "site" / "api" / "value" / "index.html").read_text(encoding="utf-8")

@@ -382,8 +382,12 @@ def test_multi_process_workers_act_with_the_weights_of_the_last_update_policy_we
     cfg = config(overrides=["collector.num_workers=2", "collector.frames_per_batch=20"])
     actor = TensorDictModule(_ConstantAction(), ["observation"], ["action"])
     collector = common.make_collector(
-        cfg, lambda: make_env("pendulum", seed=0), actor, total_frames=-1,
-        init_random_frames=0, device=torch.device("cpu"),
+        cfg,
+        lambda: make_env("pendulum", seed=0),
+        actor,
+        total_frames=-1,
+        init_random_frames=0,
+        device=torch.device("cpu"),
     )
     try:
         batches = iter(collector)

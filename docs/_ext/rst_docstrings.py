@@ -43,12 +43,14 @@ def rst_to_markdown(text: str) -> str:
             continue
         indent, body = match["indent"], [match["first"].strip()] if match["first"].strip() else []
         i += 1
-        while i < len(lines) and (
-            not lines[i].strip() and not body
-            or lines[i].strip() and len(lines[i]) - len(lines[i].lstrip()) > len(indent)
-        ):
-            if lines[i].strip():
-                body.append(lines[i].strip())
+        # the block: a blank line before its first line, then every line indented deeper
+        while i < len(lines):
+            line = lines[i]
+            deeper = len(line) - len(line.lstrip()) > len(indent)
+            if line.strip() and deeper:
+                body.append(line.strip())
+            elif line.strip() or body:
+                break
             i += 1
         out += [f"{indent}$$", *(f"{indent}{b}" for b in body), f"{indent}$$"]
     return _EXAMPLE.sub(r"\1Examples:", _ROLE.sub(r"`\1`", "\n".join(out)))
