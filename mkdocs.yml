@@ -5,6 +5,9 @@ site_dir: site
 strict: true
 exclude_docs: |
   _ext/
+  # each results folder's README.md (command, commit, configuration) is for the repository:
+  # on the site it would take the place of the results page of the same name
+  results/**/README.md
 
 theme:
   name: material

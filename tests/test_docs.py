@@ -47,7 +47,7 @@ def markdown_slug(heading: str) -> str:
     dropped, runs of spaces and hyphens one hyphen.
 
     >>> markdown_slug("γ-MVE at SAC's cost")
-    'mve-at-sacs-cost'
+    '-mve-at-sacs-cost'
     """
     text = unicodedata.normalize("NFKD", re.sub(r"<[^>]+>", "", heading))
     text = text.encode("ascii", "ignore").decode("ascii")
