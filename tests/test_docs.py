@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -136,10 +137,17 @@ def test_mkdocs_build_strict(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
         cwd=ROOT,
+        env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},  # mkdocs-material's banner
         capture_output=True,
         text=True,
         timeout=600,
     )
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
-    api = (tmp_path / "site" / "api" / "value" / "index.html").read_text(encoding="utf-8")
+    site = tmp_path / "site"
+    api = (site / "api" / "value" / "index.html").read_text(encoding="utf-8")
     assert "GammaMVEEstimator" in api  # the docstrings were rendered, not just the page titles
+    assert 'class="arithmatex"' in (site / "api" / "functional" / "index.html").read_text()
+    for page in ("control", "prediction", "speed"):  # each results page, not a folder's README
+        title = (ROOT / "docs" / "results" / f"{page}.md").read_text().splitlines()[0]
+        html = (site / "results" / page / "index.html").read_text(encoding="utf-8")
+        assert title.lstrip("# ") in html, f"results/{page}/ is not {page}.md"
