@@ -22,7 +22,7 @@ from torchrl_gamma.modules import (
     gamma_rollout,
 )
 from torchrl_gamma.objectives import DiscountSchedule, GammaModelLoss, GammaModelTrainer
-from torchrl_gamma.value import GammaMVEEstimator, SACPolicy, SACSoftValue
+from torchrl_gamma.value import GammaModelValue, GammaMVEEstimator, SACPolicy, SACSoftValue
 
 __version__ = "0.1.0.dev0"
 
@@ -32,6 +32,7 @@ __all__ = [
     "PendulumReward",
     "RewardModel",
     "RewardModelLoss",
+    "GammaModelValue",
     "GammaMVEEstimator",
     "SACPolicy",
     "SACSoftValue",
