@@ -2,6 +2,6 @@
 
 from torchrl_gamma.value.gamma_value import GammaModelValue
 from torchrl_gamma.value.gmve import GammaMVEEstimator
-from torchrl_gamma.value.sac import SACPolicy, SACSoftValue
+from torchrl_gamma.value.sac import SACPolicy, SACSoftValue, sac_alpha
 
-__all__ = ["GammaModelValue", "GammaMVEEstimator", "SACPolicy", "SACSoftValue"]
+__all__ = ["GammaModelValue", "GammaMVEEstimator", "SACPolicy", "SACSoftValue", "sac_alpha"]

@@ -24,7 +24,7 @@ from torchrl_gamma.functional.horizon_weights import (
 )
 from torchrl_gamma.modules.base import GammaModelModule
 from torchrl_gamma.modules.rollout import gamma_rollout
-from torchrl_gamma.value.sac import SACPolicy, SACSoftValue
+from torchrl_gamma.value.sac import SACPolicy, SACSoftValue, sac_alpha
 
 __all__ = ["GammaMVEEstimator"]
 
@@ -312,7 +312,7 @@ class GammaMVEEstimator(TD0Estimator):
             horizon=horizon,
             num_samples=num_samples,
             reward_convention=reward_convention,
-            entropy_coef=lambda: loss._alpha,
+            entropy_coef=lambda: sac_alpha(loss),
             horizon_weighting=horizon_weighting,
         )
         est._value_reads_own_params = True

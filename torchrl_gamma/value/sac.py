@@ -7,12 +7,37 @@ built from them follows training without being rebuilt.
 
 from __future__ import annotations
 
+import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, set_composite_lp_aggregate
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules.distributions.utils import rsample_and_log_prob
 
-__all__ = ["SACPolicy", "SACSoftValue"]
+__all__ = ["SACPolicy", "SACSoftValue", "sac_alpha"]
+
+
+def sac_alpha(loss) -> torch.Tensor:
+    r"""The entropy coefficient α of a TorchRL ``SACLoss``, detached, from its public state.
+
+    .. math:: \alpha = \exp\big(\mathrm{clamp}(\log\alpha,\ \log\alpha_{\min},\ \log\alpha_{\max})\big)
+
+    from ``loss.log_alpha`` and the bounds ``loss.min_log_alpha`` / ``loss.max_log_alpha``
+    (``None`` when unset): the value SACLoss itself uses. TorchRL 0.15 has no public α property
+    (its private ``_alpha`` computes the same, clamping ``log_alpha`` in place); this reads α
+    without writing anything.
+
+    Example:
+        >>> from types import SimpleNamespace
+        >>> loss = SimpleNamespace(log_alpha=torch.tensor(0.0), min_log_alpha=None,
+        ...                        max_log_alpha=torch.tensor(-1.0))
+        >>> sac_alpha(loss)  # exp(-1)
+        tensor(0.3679)
+    """
+    log_alpha = loss.log_alpha.detach()
+    low, high = loss.min_log_alpha, loss.max_log_alpha
+    if low is not None or high is not None:
+        log_alpha = log_alpha.clamp(low, high)
+    return log_alpha.exp()
 
 
 def _sample_with_log_prob(loss, tensordict: TensorDictBase):
@@ -97,7 +122,7 @@ class SACSoftValue(TensorDictModuleBase):
         q_min = q.min(0)[0]
         if log_prob.shape != q_min.shape:
             log_prob = log_prob.unsqueeze(-1)
-        bonus = loss._alpha * log_prob
+        bonus = sac_alpha(loss) * log_prob
         tensordict.set(self.out_keys[0], q_min - bonus)
         tensordict.set(self.ensemble_key, q.squeeze(-1).movedim(0, -1) - bonus)
         return tensordict
