@@ -11,6 +11,7 @@ import math
 import os
 import random
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -370,8 +371,8 @@ def compile_parts(parts: Parts, backend: str = "inductor", sac_loss: bool = Fals
     * the γ-model's pure-tensor kernels (:meth:`GammaModelModule.compile_kernels`: the flow's
       coupling stack, the flow-matching field, ...), one graph each, no graph break: they are
       elementwise-heavy (spline arithmetic), where fusion pays most;
-    * the γ-MVE estimator's ``expanded_value`` (rollout, rewards, bootstrap values, the
-      Theorem 2 combination): dynamo splits it into a few graphs around TensorDict plumbing
+    * the γ-MVE estimator's ``candidate_samples`` (rollout, rewards, bootstrap values, the
+      Theorem 2 candidates): dynamo splits it into a few graphs around TensorDict plumbing
       (it reads γ̃ with ``float()``, a break), all reused from the first γ-MVE update on;
     * with ``sac_loss=True`` (``compile_sac_loss=true``) also the SAC loss's forward, as
       TorchRL's recipes compile it. Off by default: on this project's CPU machine it made the
@@ -380,7 +381,8 @@ def compile_parts(parts: Parts, backend: str = "inductor", sac_loss: bool = Fals
       was available to measure it where TorchRL reports gains. The γ-MVE estimator stays out
       of that graph (``GammaMVEEstimator.value_estimate`` is ``torch.compiler.disable``-d,
       non-recursively: the γ-model kernels it calls still run compiled), so the TD(0) warm-up
-      and the switch to γ-MVE targets do not recompile the loss.
+      and the switch to γ-MVE targets do not recompile the loss (the horizon combiner runs
+      eagerly: a few elementwise operations).
 
     Random draws inside compiled code use the eager generators
     (``torch._inductor.config.fallback_random``), so a seeded compiled run samples the same
@@ -392,7 +394,7 @@ def compile_parts(parts: Parts, backend: str = "inductor", sac_loss: bool = Fals
     if parts.gamma_loss is not None:
         parts.gamma_loss.gamma_model.compile_kernels(backend=backend)
         est = parts.sac_loss.value_estimator
-        est.expanded_value = torch.compile(est.expanded_value, backend=backend)
+        est.candidate_samples = torch.compile(est.candidate_samples, backend=backend)
     if sac_loss:
         parts.sac_loss.forward = torch.compile(parts.sac_loss.forward, backend=backend)
 
@@ -431,9 +433,11 @@ def update(
         if with_metrics:
             metrics.update({f"reward_model/{k}": float(v.detach()) for k, v in out.items()})
         parts.counters["reward_updates"] += 1
-    if with_metrics and parts.oracle_estimator is not None and est.horizon > 0:
+    gmve = isinstance(est, GammaMVEEstimator) and est.horizon > 0 and est.td0_weight < 1
+    if with_metrics and parts.oracle_estimator is not None and gmve:
         metrics.update(oracle_diagnostic(parts, batch, cfg.gmve.oracle_diagnostic_samples))
-    out = parts.sac_loss(batch)
+    with est.recording() if gmve else nullcontext([]) as targets:  # what the loss trained on
+        out = parts.sac_loss(batch)
     total = out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]
     parts.sac_optimizer.zero_grad(set_to_none=True)
     total.backward()
@@ -443,8 +447,8 @@ def update(
     if with_metrics:
         for key in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy"):
             metrics[f"sac/{key}"] = float(out[key].detach())
-        weights = getattr(est, "last_horizon_weights", None)
-        if weights is not None and est.horizon > 0 and est.horizon_weighting != "none":
+        if targets and est.horizon_weighting != "last":  # the mean weight per candidate
+            weights = targets[-1].expansion.weights.flatten(1).mean(1)
             metrics.update({f"gmve/weight_h{h}": float(w) for h, w in enumerate(weights)})
     return metrics
 
@@ -459,25 +463,20 @@ def oracle_diagnostic(parts: Parts, batch, num_samples: int = 32) -> dict[str, f
     error, not sampling noise; ``target_noise_rmse`` is the rmse between two independent
     learned estimates (the noise floor of ``target_rmse``), ``target_noise_rmse_m`` the same
     at the run's own M (the noise SAC's critics actually see). Runs under a forked RNG: the
-    run's own random stream, and so its training, is the same with the diagnostic on or off.
+    run's own random stream, and so its training, is the same with the diagnostic on or off;
+    the estimators are only called (``GammaMVEEstimator.target``), never changed.
     """
     est, oracle = parts.sac_loss.value_estimator, parts.oracle_estimator
-    oracle.horizon = horizon = est.horizon
-    m, w = est.num_samples, est.td0_weight
 
-    def target(e, samples, h=horizon):
-        e.num_samples, e.horizon = samples, h
-        return e.value_estimate(batch.clone(False)).squeeze(-1)
+    def target(e, samples=None, h=est.horizon):  # the γ-MVE target itself, also in a ramp
+        out = e.target(batch.clone(False), horizon=h, num_samples=samples, td0_weight=0.0)
+        return out.value_target.squeeze(-1)
 
     with torch.random.fork_rng(devices=[]):
-        est.td0_weight = 0.0  # the γ-MVE target itself, also during a switch-on ramp
-        try:
-            learned, again = target(est, num_samples), target(est, num_samples)
-            exact = target(oracle, num_samples)
-            at_m = target(est, m) - target(est, m)
-            td0 = target(est, m, h=0)
-        finally:
-            est.num_samples, est.horizon, est.td0_weight = m, horizon, w
+        learned, again = target(est, num_samples), target(est, num_samples)
+        exact = target(oracle, num_samples)
+        at_m = target(est) - target(est)
+        td0 = target(est, h=0)
     err = learned - exact
     return {
         "gmve_diag/target_bias": float(err.mean()),

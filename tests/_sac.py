@@ -7,6 +7,8 @@ from torchrl.data import Bounded
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss
 
+from torchrl_gamma import FlowGammaModel, GammaMVEEstimator
+
 OBS, ACT = 3, 1
 
 
@@ -60,3 +62,23 @@ def transitions(n=32, seed=1, terminated=None):
         },
         [n],
     )
+
+
+def small_flow(seed=0):
+    torch.manual_seed(seed)
+    return FlowGammaModel(OBS, ACT, num_layers=2, num_bins=4, hidden_sizes=(16,))
+
+
+def sac_estimator(weighting, horizon=2, m=4, model=None):
+    """A SAC v2 loss and a γ-MVE estimator on it (``small_flow()`` unless ``model``)."""
+    loss = make_sac_loss(2)
+    est = GammaMVEEstimator.from_sac_loss(
+        loss,
+        gamma_model=model if model is not None else small_flow(),
+        reward_network=reward_module(),
+        model_gamma=0.8,
+        horizon=horizon,
+        num_samples=m,
+        horizon_weighting=weighting,
+    )
+    return loss, est

@@ -3,10 +3,10 @@ shrinkage of the expansion's correction towards TD(0)."""
 
 import pytest
 import torch
-from _sac import ACT, OBS, make_sac_loss, reward_module, transitions
+from _sac import ACT, OBS, reward_module, sac_estimator, small_flow, transitions
 from tensordict.nn import TensorDictModule
 
-from torchrl_gamma import FlowGammaModel, GammaModelModule, GammaMVEEstimator
+from torchrl_gamma import GammaModelModule, GammaMVEEstimator
 from torchrl_gamma.functional.horizon_weights import (
     combine_horizons,
     inverse_variance_weights,
@@ -15,11 +15,6 @@ from torchrl_gamma.functional.horizon_weights import (
 from torchrl_gamma.validation import FiniteMDP
 
 torch.set_num_threads(1)
-
-
-def small_flow(seed=0):
-    torch.manual_seed(seed)
-    return FlowGammaModel(OBS, ACT, num_layers=2, num_bins=4, hidden_sizes=(16,))
 
 
 # ---------------------------------------------------------------- functional
@@ -56,18 +51,10 @@ def test_combine_horizons_errors():
 
 
 # ----------------------------------------------------------------- estimator
-def _sac_estimator(weighting, horizon=2, m=4, model=None):
-    loss = make_sac_loss(2)
-    est = GammaMVEEstimator.from_sac_loss(
-        loss,
-        gamma_model=model if model is not None else small_flow(),
-        reward_network=reward_module(),
-        model_gamma=0.8,
-        horizon=horizon,
-        num_samples=m,
-        horizon_weighting=weighting,
-    )
-    return loss, est
+def _expand(est, obs):
+    """All candidates of one expansion, their variances, the value and the batch-mean weights."""
+    out = est.expand(obs, all_horizons=True)
+    return out.candidates, out.variances, out.value, out.weights.flatten(1).mean(1)
 
 
 @pytest.mark.parametrize("horizon", [1, 3])
@@ -75,26 +62,24 @@ def test_last_candidate_is_todays_gamma_mve_value(horizon):
     """Same random draws: V̂_H of the candidates is the plain estimator's V̂ (float rounding:
     the mean over rollouts is taken after, not before, the linear γ-MVE formula)."""
     obs = transitions()["next", "observation"]
-    _, plain = _sac_estimator("none", horizon)
-    _, combined = _sac_estimator("mean", horizon)
+    _, plain = sac_estimator("none", horizon)
+    _, combined = sac_estimator("mean", horizon)
     torch.manual_seed(5)
     expected = plain.expanded_value(obs)
     torch.manual_seed(5)
-    cands, var, mean = combined.horizon_candidates(obs)
+    cands, var, mean, weights = _expand(combined, obs)
     assert cands.shape == var.shape == (horizon + 1, 32)
     torch.testing.assert_close(cands[-1], expected, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(mean, cands.mean(0))
     assert (var > 0).all()  # M = 4 rollouts × 2 critics spread
     # the candidates differ: the test can tell a wrong horizon from the right one
     assert (cands[0] - cands[-1]).abs().mean() > 1e-2
-    torch.testing.assert_close(
-        combined.last_horizon_weights, torch.full((horizon + 1,), 1 / (horizon + 1))
-    )
+    torch.testing.assert_close(weights, torch.full((horizon + 1,), 1 / (horizon + 1)))
 
 
 def test_sac_value_ensemble_brackets_the_min():
     """SACSoftValue writes each target critic's soft value; the value it returns is their min."""
-    loss, est = _sac_estimator("inverse_variance")
+    loss, est = sac_estimator("inverse_variance")
     td = transitions()[:8].select("observation")
     out = est.value_network(est.actor_network(td))
     members = out["state_value_ensemble"]
@@ -129,11 +114,11 @@ def _deterministic_estimator(weighting, m=4, horizon=1, value_noise=0.0):
 def test_zero_variance_candidate_gets_all_the_weight():
     est = _deterministic_estimator("inverse_variance", horizon=2)
     obs = transitions()["next", "observation"]
-    cands, var, combined = est.horizon_candidates(obs)
+    cands, var, combined, weights = _expand(est, obs)
     assert torch.equal(var[0], torch.zeros(32))  # the same a' = π(s') in every rollout
     assert (var[1:] > 0).all()
     assert torch.equal(combined, cands[0])
-    assert torch.equal(est.last_horizon_weights, torch.tensor([1.0, 0.0, 0.0]))
+    assert torch.equal(weights, torch.tensor([1.0, 0.0, 0.0]))
     # value_estimate uses it: y = r + γ̃ V(s', π(s'))
     td = transitions()
     y = est.value_estimate(td)
@@ -182,21 +167,23 @@ def test_exact_gamma_model_candidates_are_all_unbiased():
 
 
 def test_sac_loss_trains_on_combined_targets():
-    loss, est = _sac_estimator("inverse_variance", horizon=1)
+    loss, est = sac_estimator("inverse_variance", horizon=1)
     loss.make_value_estimator(est)
-    out = loss(transitions())
+    with est.recording() as targets:
+        out = loss(transitions())
     out["loss_qvalue"].backward()
     assert all(p.grad is not None for p in loss.qvalue_network_params.values(True, True))
     assert all(p.grad is None for p in loss.target_qvalue_network_params.values(True, True))
-    w = est.last_horizon_weights
+    assert len(targets) == 1  # SACLoss computes its target once
+    w = targets[0].expansion.weights.flatten(1).mean(1)
     assert w.shape == (2,) and torch.isclose(w.sum(), torch.tensor(1.0))
 
 
 def test_inverse_variance_needs_two_samples():
     with pytest.raises(ValueError, match="needs num_samples >= 2, got 1"):
-        _sac_estimator("inverse_variance", m=1)
+        sac_estimator("inverse_variance", m=1)
     with pytest.raises(ValueError, match="horizon_weighting must be one of"):
-        _sac_estimator("steve")
+        sac_estimator("steve")
 
 
 # ------------------------------------------------------------- shrinkage
@@ -231,28 +218,27 @@ def test_shrinkage_keeps_a_noiseless_correction_whole():
     obs = transitions()["next", "observation"]
     est = _deterministic_estimator("shrinkage", horizon=1)
     est.__dict__["gamma_model"] = _Shifted(OBS, ACT)
-    cands, var, combined = est.horizon_candidates(obs)
+    cands, var, combined, weights = _expand(est, obs)
     assert torch.equal(var, torch.zeros_like(var)) and (cands[1] != cands[0]).all()
     assert torch.equal(combined, cands[1])
-    assert torch.equal(est.last_horizon_weights, torch.tensor([0.0, 1.0]))
+    assert torch.equal(weights, torch.tensor([0.0, 1.0]))
 
 
 def test_shrinkage_combines_the_paired_rollout_differences():
     """Same draws as the plain estimator: the target is V̂_0 + β (V̂_H - V̂_0), β from the M
     per-rollout differences of the value network's own values (not the ensemble)."""
     obs = transitions()["next", "observation"]
-    _, mean = _sac_estimator("mean", horizon=2)
-    _, shrink = _sac_estimator("shrinkage", horizon=2)
+    _, mean = sac_estimator("mean", horizon=2)
+    _, shrink = sac_estimator("shrinkage", horizon=2)
     torch.manual_seed(3)
     cands, var, _ = mean.horizon_candidates(obs)
     torch.manual_seed(3)
-    cands2, var2, combined = shrink.horizon_candidates(obs)
+    cands2, var2, combined, w = _expand(shrink, obs)
     torch.testing.assert_close(cands2, cands, rtol=0, atol=0)
     gap = cands[-1] - cands[0]
     beta = (combined - cands[0]) / gap
     assert ((beta >= -1e-5) & (beta <= 1 + 1e-5)).all()
     assert (beta < 0.99).any() and (beta > 1e-3).any()  # neither all TD(0) nor all V̂_H
-    w = shrink.last_horizon_weights
     torch.testing.assert_close(w[1], torch.tensor(0.0))  # the middle candidate is unused
     torch.testing.assert_close(w[2], beta.mean(), rtol=1e-4, atol=1e-4)
 
@@ -271,25 +257,25 @@ def test_shrinkage_of_a_pure_noise_correction_is_td0():
 
 def test_shrinkage_needs_two_samples():
     with pytest.raises(ValueError, match="'shrinkage' estimates variances from the M rollouts"):
-        _sac_estimator("shrinkage", m=1)
+        sac_estimator("shrinkage", m=1)
 
 
 # ------------------------------------------------------------- fixed weights
 def test_fixed_weights_combine_the_same_candidates():
     """(½, ½) at H = 1 is "mean" on the same draws; (0.25, 0.75) weighs those candidates."""
     obs = transitions()["next", "observation"]
-    _, mean = _sac_estimator("mean", horizon=1)
-    _, half = _sac_estimator([0.5, 0.5], horizon=1)
-    _, skew = _sac_estimator((0.25, 0.75), horizon=1)
+    _, mean = sac_estimator("mean", horizon=1)
+    _, half = sac_estimator([0.5, 0.5], horizon=1)
+    _, skew = sac_estimator((0.25, 0.75), horizon=1)
     assert half.horizon_weighting == (0.5, 0.5)
     outs = []
     for est in (mean, half, skew):
         torch.manual_seed(3)
-        outs.append(est.horizon_candidates(obs))
+        outs.append(_expand(est, obs))
     torch.testing.assert_close(outs[1][2], outs[0][2], rtol=0, atol=1e-6)
     cands = outs[2][0]
     torch.testing.assert_close(outs[2][2], 0.25 * cands[0] + 0.75 * cands[1], rtol=0, atol=1e-6)
-    assert torch.equal(skew.last_horizon_weights, torch.tensor([0.25, 0.75]))
+    assert torch.equal(outs[2][3], torch.tensor([0.25, 0.75]))
     assert (cands[0] - cands[1]).abs().mean() > 1e-2  # the weights can be told apart
 
 
@@ -299,14 +285,14 @@ def test_fixed_td0_weights_average_v_over_the_rollouts_next_actions():
     td = transitions()
     ys = []
     for model_seed in (0, 1):  # two different γ-models (same sampling shapes: same draws)
-        loss, est = _sac_estimator([1.0, 0.0], horizon=1, model=small_flow(model_seed))
+        loss, est = sac_estimator([1.0, 0.0], horizon=1, model=small_flow(model_seed))
         torch.manual_seed(4)
         ys.append(est.value_estimate(td.clone()))
         torch.manual_seed(4)
         cands = est.horizon_candidates(td["next", "observation"])[0]
     torch.testing.assert_close(ys[0], ys[1], rtol=0, atol=0)
     torch.testing.assert_close(ys[1], td["next", "reward"] + 0.99 * cands[0].unsqueeze(-1))
-    _, full = _sac_estimator([0.0, 1.0], horizon=1, model=small_flow(1))
+    _, full = sac_estimator([0.0, 1.0], horizon=1, model=small_flow(1))
     torch.manual_seed(4)
     assert (full.value_estimate(td.clone()) - ys[1]).abs().mean() > 1e-2  # the model matters
 
@@ -323,11 +309,11 @@ def test_fixed_td0_weights_average_v_over_the_rollouts_next_actions():
 )
 def test_bad_fixed_weights_raise(bad, match):
     with pytest.raises(ValueError, match=match):
-        _sac_estimator(bad, horizon=1)
+        sac_estimator(bad, horizon=1)
 
 
 def test_fixed_weights_checked_again_when_the_horizon_changes():
-    _, est = _sac_estimator([0.5, 0.5], horizon=1)
+    _, est = sac_estimator([0.5, 0.5], horizon=1)
     est.horizon = 2
     with pytest.raises(ValueError, match="horizon \\+ 1 = 3, got 2"):
         est.horizon_candidates(transitions()["next", "observation"])

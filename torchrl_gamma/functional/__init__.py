@@ -13,9 +13,16 @@ from torchrl_gamma.functional.flow_matching import (
 )
 from torchrl_gamma.functional.gmve import CONVENTIONS, gamma_mve_value
 from torchrl_gamma.functional.horizon_weights import (
+    COMBINERS,
     HORIZON_WEIGHTINGS,
+    combine_fixed,
     combine_horizons,
+    combine_inverse_variance,
+    combine_last,
+    combine_mean,
+    combine_shrinkage,
     inverse_variance_weights,
+    resolve_combiner,
     shrinkage_weight,
 )
 from torchrl_gamma.functional.rollout_weights import (
@@ -40,9 +47,16 @@ __all__ = [
     "integrate",
     "linear_path",
     "gamma_mve_value",
+    "COMBINERS",
     "HORIZON_WEIGHTINGS",
+    "combine_fixed",
     "combine_horizons",
+    "combine_inverse_variance",
+    "combine_last",
+    "combine_mean",
+    "combine_shrinkage",
     "inverse_variance_weights",
+    "resolve_combiner",
     "shrinkage_weight",
     "bootstrap_weight",
     "bootstrapped_log_prob",

@@ -1,58 +1,50 @@
-"""Combining value targets of several horizons: uniform (MVE), inverse-variance (STEVE), and
-shrinkage of the expansion's correction towards TD(0) by its signal-to-noise ratio."""
+r"""Combining the γ-MVE candidates of horizons 0..H into one value.
+
+Two floors: the weight formulas (:func:`inverse_variance_weights`, STEVE's; :func:`shrinkage_weight`,
+a correction's signal-to-noise ratio), then the *combiners* over the per-rollout candidates
+:math:`\hat V_h^{(m)}` — the plain γ-MVE value, MVE's mean, STEVE's inverse variance, shrinkage
+towards TD(0) and fixed weights — chosen by name in :data:`COMBINERS` or passed as a callable
+(:func:`resolve_combiner`).
+
+A combiner is a pure function ``combiner(samples, variances) -> (value, weights)``:
+
+* ``samples``: ``[H + 1, M, *B]`` the candidates of each of the M rollouts
+  (:math:`\hat V_h^{(m)}`: the γ-MVE value of the first h steps of rollout m, bootstrapped
+  with V at its step h; :math:`\hat V_0^{(m)} = V(s', a'_m)`);
+* ``variances``: ``[H + 1, *B]`` the variance of each candidate (over the M rollouts and the
+  value ensemble's members, see :class:`~torchrl_gamma.value.GammaMVEEstimator`);
+* returns ``value [*B]``, the combination, and ``weights [H + 1, *B]``, the weight it put on
+  each candidate mean :math:`\hat V_h = \frac1M \sum_m \hat V_h^{(m)}` (non-negative,
+  summing to 1: every combiner here is a convex combination
+  :math:`\sum_h w_h \hat V_h`, its weights possibly per transition).
+"""
 
 from __future__ import annotations
+
+import functools
+from collections.abc import Callable
 
 import torch
 
 __all__ = [
+    "COMBINERS",
     "HORIZON_WEIGHTINGS",
     "SAMPLED_WEIGHTINGS",
+    "WEIGHTING_ALIASES",
     "check_horizon_weighting",
+    "combine_fixed",
     "combine_horizons",
+    "combine_inverse_variance",
+    "combine_last",
+    "combine_mean",
+    "combine_shrinkage",
+    "horizons_read",
     "inverse_variance_weights",
+    "resolve_combiner",
     "shrinkage_weight",
 ]
 
-HORIZON_WEIGHTINGS = ("none", "mean", "inverse_variance", "shrinkage")
-# the weightings that estimate variances from the γ-model's M rollouts (need M >= 2)
-SAMPLED_WEIGHTINGS = ("inverse_variance", "shrinkage")
-
-
-def check_horizon_weighting(weighting, horizon: int | None = None):
-    r"""``weighting`` validated: one of :data:`HORIZON_WEIGHTINGS`, or fixed convex weights
-    :math:`(w_0, …, w_H)` over the candidates (returned as a tuple of floats).
-
-    Fixed weights must be finite, non-negative and sum to 1 (within 1e-6); with ``horizon``
-    given, there must be ``horizon + 1`` of them. ``(1, 0)`` is TD(0) with V(s') averaged
-    over the rollouts' next actions; ``(0.5, 0.5)`` at H = 1 is ``"mean"``.
-
-    Example:
-        >>> check_horizon_weighting([0.75, 0.25], horizon=1)
-        (0.75, 0.25)
-        >>> check_horizon_weighting("mean")
-        'mean'
-    """
-    expected = f"horizon_weighting must be one of {HORIZON_WEIGHTINGS} or a sequence of H + 1"
-    if isinstance(weighting, str):
-        if weighting not in HORIZON_WEIGHTINGS:
-            raise ValueError(f"{expected} fixed weights, got {weighting!r}")
-        return weighting
-    try:
-        weights = tuple(float(w) for w in weighting)
-    except (TypeError, ValueError):
-        raise ValueError(f"{expected} fixed weights (numbers), got {weighting!r}") from None
-    total = sum(weights)
-    if not weights or any(not (w >= 0) or w == float("inf") for w in weights):
-        raise ValueError(f"fixed horizon weights must be finite and >= 0, got {weights}")
-    if abs(total - 1.0) > 1e-6:
-        raise ValueError(f"fixed horizon weights must sum to 1, got {weights} (sum {total:g})")
-    if horizon is not None and horizon > 0 and len(weights) != horizon + 1:
-        raise ValueError(
-            f"fixed horizon weights need one weight per candidate V̂_0..V̂_H, i.e. horizon + 1 = "
-            f"{horizon + 1}, got {len(weights)}: {weights}"
-        )
-    return weights
+Combiner = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
 def inverse_variance_weights(variances: torch.Tensor, dim: int = 0) -> torch.Tensor:
@@ -124,22 +116,271 @@ def shrinkage_weight(differences: torch.Tensor, dim: int = 0) -> torch.Tensor:
     return torch.where(keep, beta, torch.zeros_like(beta))
 
 
+def _one_hot(samples: torch.Tensor, index: int) -> torch.Tensor:
+    """``[H + 1, *B]`` weights with all the mass on candidate ``index``."""
+    weights = torch.zeros_like(samples[:, 0])
+    weights[index] = 1
+    return weights
+
+
+def combine_last(
+    samples: torch.Tensor, variances: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""The plain γ-MVE value: all the weight on the H-step candidate.
+
+    .. math:: \hat V = \hat V_H = \frac1M \sum_{m=1}^M \hat V_H^{(m)}
+
+    the value of Theorem 2 with the whole rollout (Janner et al. 2020). Registered as
+    ``"last"``; the old name ``"none"`` (no weighting over horizons) is an alias of it, so that
+    configurations and results recorded under that name keep their meaning.
+
+    See Janner et al. 2020, Theorem 2.
+
+    Args:
+        samples: ``[H + 1, M, *B]`` per-rollout candidates; only the last row is read.
+        variances: unused.
+
+    Returns:
+        ``(value [*B], weights [H + 1, *B])``, the weights one-hot on V̂_H.
+
+    Example:
+        >>> samples = torch.tensor([[[1.0], [3.0]], [[2.0], [6.0]]])  # H = 1, M = 2, B = 1
+        >>> value, weights = combine_last(samples)
+        >>> value, weights.squeeze(-1)  # (2 + 6) / 2
+        (tensor([4.]), tensor([0., 1.]))
+    """
+    return samples[-1].mean(0), _one_hot(samples, -1)
+
+
+def combine_mean(
+    samples: torch.Tensor, variances: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""MVE's average over horizons: the mean of the candidates.
+
+    .. math:: \hat V = \frac{1}{H + 1} \sum_{h=0}^H \hat V_h
+
+    See Feinberg et al. 2018 (model-based value expansion).
+
+    Args:
+        samples: ``[H + 1, M, *B]`` per-rollout candidates.
+        variances: unused.
+
+    Returns:
+        ``(value [*B], weights [H + 1, *B])``, every weight ``1 / (H + 1)``.
+
+    Example:
+        >>> samples = torch.tensor([[[1.0], [3.0]], [[2.0], [6.0]]])  # V̂_0 = 2, V̂_1 = 4
+        >>> value, weights = combine_mean(samples)
+        >>> value, weights.squeeze(-1)
+        (tensor([3.]), tensor([0.5000, 0.5000]))
+    """
+    candidates = samples.mean(1)
+    return candidates.mean(0), torch.full_like(candidates, 1 / candidates.shape[0])
+
+
+def combine_inverse_variance(
+    samples: torch.Tensor, variances: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""STEVE's combination: each candidate weighted by its inverse variance, per transition.
+
+    .. math:: \hat V = \sum_{h=0}^H w_h \hat V_h, \qquad
+              w_h = \frac{\sigma_h^{-2}}{\sum_j \sigma_j^{-2}}
+
+    A candidate of zero variance takes all the weight (shared equally among several), exactly
+    (:func:`inverse_variance_weights`).
+
+    See Buckman et al. 2018 (STEVE), Section 4.
+
+    Args:
+        samples: ``[H + 1, M, *B]`` per-rollout candidates.
+        variances: ``[H + 1, *B]`` the candidates' variances σ_h².
+
+    Returns:
+        ``(value [*B], weights [H + 1, *B])``.
+
+    Example:
+        >>> samples = torch.tensor([[[1.0], [3.0]], [[2.0], [6.0]]])  # V̂_0 = 2, V̂_1 = 4
+        >>> value, weights = combine_inverse_variance(samples, torch.tensor([[1.0], [3.0]]))
+        >>> value, weights.squeeze(-1)  # 0.75 · 2 + 0.25 · 4
+        (tensor([2.5000]), tensor([0.7500, 0.2500]))
+    """
+    candidates = samples.mean(1)
+    if variances is None or variances.shape != candidates.shape:
+        raise ValueError(
+            f"inverse_variance needs variances of the candidates' shape "
+            f"{tuple(candidates.shape)}, got "
+            f"{None if variances is None else tuple(variances.shape)}"
+        )
+    weights = inverse_variance_weights(variances, 0)
+    return (weights * candidates).sum(0), weights
+
+
+def combine_shrinkage(
+    samples: torch.Tensor, variances: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""TD(0) plus the expansion's correction, shrunk by its own Monte-Carlo noise.
+
+    .. math:: \hat V = \hat V_0 + \beta\,(\hat V_H - \hat V_0), \qquad
+              \beta = \max\Big(0,\ 1 - \frac{s_d^2 / M}{\bar d^{\,2}}\Big)
+
+    per transition, with :math:`\bar d`, :math:`s_d^2` the mean and unbiased variance of the
+    M paired differences :math:`d_m = \hat V_H^{(m)} - \hat V_0^{(m)}`
+    (:func:`shrinkage_weight`). A correction that is all noise gives V̂_0 (TD(0) averaged over
+    the M next actions), one without noise gives V̂_H.
+
+    This project's estimator, not the paper's: :func:`shrinkage_weight` derives β.
+
+    Args:
+        samples: ``[H + 1, M, *B]`` per-rollout candidates, M >= 2; the first and last rows
+            are read.
+        variances: unused (β comes from the paired differences).
+
+    Returns:
+        ``(value [*B], weights [H + 1, *B])``: ``1 - β`` on V̂_0, ``β`` on V̂_H, 0 elsewhere.
+
+    Example:
+        >>> samples = torch.tensor([[[1.0], [3.0]], [[2.0], [6.0]]])  # d = (1, 3): β = 0.75
+        >>> value, weights = combine_shrinkage(samples)
+        >>> value, weights.squeeze(-1)  # 0.25 · 2 + 0.75 · 4
+        (tensor([3.5000]), tensor([0.2500, 0.7500]))
+    """
+    beta = shrinkage_weight(samples[-1] - samples[0], dim=0)  # [*B]
+    candidates = samples.mean(1)
+    weights = torch.zeros_like(candidates)
+    weights[0] = 1 - beta
+    weights[-1] += beta  # H = 0: one candidate, weight 1
+    return (1 - beta) * candidates[0] + beta * candidates[-1], weights
+
+
+def combine_fixed(
+    samples: torch.Tensor, variances: torch.Tensor | None = None, *, weights
+) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""Fixed convex weights over the candidates.
+
+    .. math:: \hat V = \sum_{h=0}^H w_h \hat V_h
+
+    ``(1, 0)`` is TD(0) with V(s') averaged over the M rollouts' next actions (the control for
+    what the γ-model adds), ``(0.5, 0.5)`` at H = 1 is :func:`combine_mean`. A tuple
+    ``horizon_weighting`` is resolved to this combiner with its weights bound.
+
+    Args:
+        samples: ``[H + 1, M, *B]`` per-rollout candidates.
+        variances: unused.
+        weights: H + 1 numbers, non-negative, summing to 1 (:func:`check_horizon_weighting`).
+
+    Returns:
+        ``(value [*B], weights [H + 1, *B])``.
+
+    Example:
+        >>> samples = torch.tensor([[[1.0], [3.0]], [[2.0], [6.0]]])  # V̂_0 = 2, V̂_1 = 4
+        >>> value, w = combine_fixed(samples, weights=(0.75, 0.25))
+        >>> value, w.squeeze(-1)  # 0.75 · 2 + 0.25 · 4
+        (tensor([2.5000]), tensor([0.7500, 0.2500]))
+    """
+    candidates = samples.mean(1)
+    fixed = check_horizon_weighting(weights, candidates.shape[0] - 1)
+    if not isinstance(fixed, tuple):
+        raise ValueError(f"combine_fixed needs a sequence of numbers as weights, got {weights!r}")
+    fixed = candidates.new_tensor(fixed).view(-1, *[1] * (candidates.ndim - 1))
+    return (fixed * candidates).sum(0), fixed.expand_as(candidates)
+
+
+# name -> combiner; "last" first: the estimator's default (the paper's γ-MVE value)
+COMBINERS: dict[str, Combiner] = {
+    "last": combine_last,
+    "mean": combine_mean,
+    "inverse_variance": combine_inverse_variance,
+    "shrinkage": combine_shrinkage,
+}
+# old names that keep their meaning: "none" (no weighting over horizons) is the H-step value
+WEIGHTING_ALIASES = {"none": "last"}
+HORIZON_WEIGHTINGS = (*COMBINERS, *WEIGHTING_ALIASES)
+# the combiners that estimate variances from the γ-model's M rollouts (need M >= 2)
+SAMPLED_WEIGHTINGS = ("inverse_variance", "shrinkage")
+
+
+def check_horizon_weighting(weighting, horizon: int | None = None):
+    r"""``weighting`` validated: a name in :data:`HORIZON_WEIGHTINGS` (an alias in
+    :data:`WEIGHTING_ALIASES` returned as the name it stands for), a combiner (any callable,
+    returned as is), or fixed convex weights :math:`(w_0, …, w_H)` (returned as a tuple of
+    floats).
+
+    Fixed weights must be finite, non-negative and sum to 1 (within 1e-6); with ``horizon``
+    given, there must be ``horizon + 1`` of them.
+
+    Example:
+        >>> check_horizon_weighting([0.75, 0.25], horizon=1)
+        (0.75, 0.25)
+        >>> check_horizon_weighting("mean"), check_horizon_weighting("none")
+        ('mean', 'last')
+    """
+    expected = (
+        f"horizon_weighting must be one of {HORIZON_WEIGHTINGS}, a combiner (callable) or a "
+        "sequence of H + 1"
+    )
+    if isinstance(weighting, str):
+        if weighting not in HORIZON_WEIGHTINGS:
+            raise ValueError(f"{expected} fixed weights, got {weighting!r}")
+        return WEIGHTING_ALIASES.get(weighting, weighting)
+    if callable(weighting):
+        return weighting
+    try:
+        weights = tuple(float(w) for w in weighting)
+    except (TypeError, ValueError):
+        raise ValueError(f"{expected} fixed weights (numbers), got {weighting!r}") from None
+    total = sum(weights)
+    if not weights or any(not (w >= 0) or w == float("inf") for w in weights):
+        raise ValueError(f"fixed horizon weights must be finite and >= 0, got {weights}")
+    if abs(total - 1.0) > 1e-6:
+        raise ValueError(f"fixed horizon weights must sum to 1, got {weights} (sum {total:g})")
+    if horizon is not None and horizon > 0 and len(weights) != horizon + 1:
+        raise ValueError(
+            f"fixed horizon weights need one weight per candidate V̂_0..V̂_H, i.e. horizon + 1 = "
+            f"{horizon + 1}, got {len(weights)}: {weights}"
+        )
+    return weights
+
+
+def resolve_combiner(weighting, horizon: int | None = None) -> Combiner:
+    """The combiner ``weighting`` names (see :func:`check_horizon_weighting`): a registered
+    one, fixed weights bound to :func:`combine_fixed`, or the callable itself.
+
+    Example:
+        >>> resolve_combiner("none") is combine_last
+        True
+        >>> resolve_combiner((0.5, 0.5), horizon=1).keywords
+        {'weights': (0.5, 0.5)}
+    """
+    weighting = check_horizon_weighting(weighting, horizon)
+    if isinstance(weighting, str):
+        return COMBINERS[weighting]
+    if isinstance(weighting, tuple):
+        return functools.partial(combine_fixed, weights=weighting)
+    return weighting
+
+
+def horizons_read(weighting, horizon: int) -> range:
+    """The candidates a weighting reads: V̂_H alone for ``"last"`` (the bootstrap V is then
+    needed at s_H only, as in Theorem 2's formula), V̂_0..V̂_H for every other weighting
+    (callables included).
+
+    Example:
+        >>> horizons_read("none", 3), horizons_read("mean", 3)
+        (range(3, 4), range(0, 4))
+    """
+    plain = isinstance(weighting, str) and WEIGHTING_ALIASES.get(weighting, weighting) == "last"
+    return range(horizon, horizon + 1) if plain else range(horizon + 1)
+
+
 def combine_horizons(
     candidates: torch.Tensor, weighting, variances: torch.Tensor | None = None
 ) -> torch.Tensor:
-    r"""One value from the candidate values :math:`\hat V_0, …, \hat V_H` (``dim 0``).
+    r"""One value from the candidate means :math:`\hat V_0, …, \hat V_H` (``dim 0``).
 
-    * ``"mean"``: :math:`\frac{1}{H+1}\sum_h \hat V_h` (MVE's average over horizons,
-      Feinberg et al. 2018);
-    * ``"inverse_variance"``: :math:`\sum_h w_h \hat V_h` with
-      :func:`inverse_variance_weights` of ``variances`` (STEVE, Buckman et al. 2018);
-    * fixed weights :math:`(w_0, …, w_H)`: :math:`\sum_h w_h \hat V_h`
-      (checked by :func:`check_horizon_weighting`).
-
-    Args:
-        candidates: ``[H + 1, *B]`` candidate values.
-        weighting: ``"mean"``, ``"inverse_variance"`` or a sequence of H + 1 fixed weights.
-        variances: ``[H + 1, *B]``, needed by ``"inverse_variance"``.
+    The combiners that need only the means, on ``candidates [H + 1, *B]``: ``"mean"``
+    (:func:`combine_mean`), ``"inverse_variance"`` (:func:`combine_inverse_variance`, with
+    ``variances [H + 1, *B]``) or fixed weights (:func:`combine_fixed`). Shrinkage needs the
+    per-rollout candidates: call :func:`combine_shrinkage` on them.
 
     Returns:
         ``[*B]`` the combined value.
@@ -153,20 +394,11 @@ def combine_horizons(
         >>> combine_horizons(v, (0.75, 0.25))
         tensor([1.5000])
     """
+    samples = candidates.unsqueeze(1)  # one "rollout": its mean is the candidate itself
     if not isinstance(weighting, str):
-        weights = check_horizon_weighting(weighting, candidates.shape[0] - 1)
-        weights = candidates.new_tensor(weights).view(-1, *[1] * (candidates.ndim - 1))
-        return (weights * candidates).sum(0)
-    if weighting == "mean":
-        return candidates.mean(0)
-    if weighting == "inverse_variance":
-        if variances is None or variances.shape != candidates.shape:
-            raise ValueError(
-                f"inverse_variance needs variances of the candidates' shape "
-                f"{tuple(candidates.shape)}, got "
-                f"{None if variances is None else tuple(variances.shape)}"
-            )
-        return (inverse_variance_weights(variances, 0) * candidates).sum(0)
+        return combine_fixed(samples, weights=weighting)[0]
+    if weighting in ("mean", "inverse_variance"):
+        return COMBINERS[weighting](samples, variances)[0]
     raise ValueError(
         f"weighting must be 'mean' or 'inverse_variance' (or a sequence of fixed weights) to "
         f"combine horizons, got {weighting!r}"

@@ -2,31 +2,24 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from contextlib import nullcontext
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives.value import TD0Estimator
 
 from torchrl_gamma._checks import check_discounts, check_nonneg_int, check_positive_int
-from torchrl_gamma.functional.gmve import CONVENTIONS, gamma_mve_value
-from torchrl_gamma.functional.horizon_weights import (
-    SAMPLED_WEIGHTINGS,
-    check_horizon_weighting,
-    combine_horizons,
-    inverse_variance_weights,
-    shrinkage_weight,
-)
+from torchrl_gamma.functional.gmve import CONVENTIONS
+from torchrl_gamma.functional.horizon_weights import check_horizon_weighting, resolve_combiner
 from torchrl_gamma.modules.base import GammaModelModule
-from torchrl_gamma.modules.rollout import gamma_rollout
+from torchrl_gamma.value.expansion import GammaExpansionMixin, GammaMVEExpansion
 from torchrl_gamma.value.sac import SACPolicy, SACSoftValue, sac_alpha
 
-__all__ = ["GammaMVEEstimator"]
+__all__ = ["GammaMVEEstimator", "GammaMVEExpansion", "GammaMVETarget"]
 
 
 def _keys_of(module, attr: str, name: str) -> list:
@@ -39,7 +32,29 @@ def _keys_of(module, attr: str, name: str) -> list:
     return list(keys)
 
 
-class GammaMVEEstimator(TD0Estimator):
+def _check_td0_weight(value) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 1:
+        raise ValueError(f"td0_weight must be a number in [0, 1], got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class GammaMVETarget:
+    """A TD target and what it was made of.
+
+    Attributes:
+        value_target: ``[*B, 1]`` ``y = w y_TD(0) + (1 - w) (r + γ̃ (1 - terminated) V̂(s'))``.
+        td0_weight: the w it used.
+        expansion: the expansion of ``s'``; ``None`` when no expansion ran (``w = 1`` or
+            ``H = 0``: the target is TD(0) itself).
+    """
+
+    value_target: torch.Tensor
+    td0_weight: float
+    expansion: GammaMVEExpansion | None
+
+
+class GammaMVEEstimator(GammaExpansionMixin, TD0Estimator):
     r"""γ-MVE value targets (Janner et al. 2020, Theorem 2), drop-in for TorchRL losses.
 
     For a transition batch it returns the TD target with the next state's value replaced by
@@ -47,13 +62,16 @@ class GammaMVEEstimator(TD0Estimator):
 
     .. math::
 
-        y_t = r_t + \tilde\gamma\,(1 - \text{terminated}_t)\,\hat V(s_{t+1}),
+        y_t = r_t + \tilde\gamma\,(1 - \text{terminated}_t)\,\hat V(s_{t+1}).
 
-    where :math:`\hat V` comes from M rollouts of H γ-model steps started at
-    ``(s_{t+1}, a'), a' ~ π(s_{t+1})`` and :func:`~torchrl_gamma.functional.gamma_mve_value`
-    (departure: :math:`\hat V = r_π(s') + \frac{\tilde\gamma}{1-\tilde\gamma}\sum_n α_n E_{μ_n}[r_π]
-    + w_H E_{μ_H}[V - r_π]`; arrival: the appendix's formula). ``r_π = r - α_ent log π``
-    carries the entropy bonus when ``entropy_coef`` is non-zero (SAC).
+    One rollout computes every candidate: M rollouts of H γ-model steps started at
+    ``(s_{t+1}, a'_m), a'_m ~ π(s_{t+1})``, and for each rollout m and horizon h the γ-MVE value
+    :math:`\hat V_h^{(m)}` of its first h steps bootstrapped with V at step h
+    (:func:`~torchrl_gamma.functional.gamma_mve_value`; departure:
+    :math:`\hat V_H = r_π(s') + \frac{\tilde\gamma}{1-\tilde\gamma}\sum_n α_n E_{μ_n}[r_π]
+    + w_H E_{μ_H}[V - r_π]`, arrival: the appendix's formula; :math:`\hat V_0 = V(s', a')`).
+    A *combiner* (``horizon_weighting``) turns them into :math:`\hat V`. ``r_π = r - α_ent log
+    π`` carries the entropy bonus when ``entropy_coef`` is non-zero (SAC).
 
     * ``horizon=0``: exactly TorchRL's TD(0) target (``V̂ = V``; the next value is read from
       ``("next", value)`` when present — SACLoss puts its own there — else computed by
@@ -66,6 +84,11 @@ class GammaMVEEstimator(TD0Estimator):
     honoured, no gradients unless ``differentiable=True``, sampling under RANDOM exploration.
     The γ-model, actor, value and reward networks are held by reference, never registered as
     submodules, so their parameters cannot leak into the optimiser of a loss it is attached to.
+
+    Diagnostics come from what it returns: :meth:`target` gives the target with the
+    expansion's candidates and weights (:class:`GammaMVETarget`), for any horizon, number of
+    rollouts or TD(0) weight passed explicitly, without changing the estimator; a loss calls
+    :meth:`value_estimate` itself, so :meth:`recording` hands its caller those results.
 
     Args:
         gamma_model: any :class:`GammaModelModule`; only ``sample`` is used.
@@ -80,39 +103,35 @@ class GammaMVEEstimator(TD0Estimator):
         reward_convention: ``"departure"`` (TorchRL/Gymnasium data) or ``"arrival"``.
         entropy_coef: α of the entropy bonus ``-α log π``: a float or a zero-argument callable
             returning the current value (SAC's α changes during training).
-        td0_weight: w ∈ [0, 1], a convex mixture of the two targets,
-            ``y = w y_TD(0) + (1 - w) y_γ-MVE`` (settable at any time: ramp it down for a
-            smooth switch-on, as the recipe's ``gmve.switch_on_updates`` does). ``0`` (the
-            default) computes exactly the γ-MVE target (no TD(0) work), ``1`` exactly TD(0).
-        horizon_weighting: how the next value is formed from the rollout:
+        td0_weight: w ∈ [0, 1], the one way to mix TD(0) in: the convex mixture
+            ``y = w y_TD(0) + (1 - w) y_γ-MVE``, set by the caller at any time (``1`` during
+            a warm-up, ramped down for a smooth switch-on, as the recipe's
+            ``gmve.warmup_updates`` and ``gmve.switch_on_updates`` do). ``0`` (the default)
+            computes exactly the γ-MVE target (no TD(0) work), ``1`` exactly TD(0) (no γ-model
+            sample drawn).
+        horizon_weighting: the combiner of the candidates
+            (:mod:`torchrl_gamma.functional.horizon_weights`), by name or as a callable
+            ``(samples [H + 1, M, *B], variances [H + 1, *B]) -> (value [*B], weights
+            [H + 1, *B])``:
 
-            * ``"none"`` (default): the H-step γ-MVE value :math:`\hat V_H` above (today's
-              estimator, computed exactly as before);
-            * ``"mean"``: the mean of the candidates :math:`\hat V_0, …, \hat V_H`, where
-              :math:`\hat V_h` stops the expansion after h steps (:math:`\hat V_0 = V(s')`,
-              the TD(0) candidate) — MVE's average over horizons (Feinberg et al. 2018);
-            * ``"inverse_variance"``: :math:`\sum_h w_h \hat V_h`, per transition, with
-              :math:`w_h \propto 1/\sigma_h^2` (STEVE, Buckman et al. 2018) and
-              :math:`\sigma_h^2` the variance of :math:`\hat V_h` over the M rollouts and,
-              when the value network writes ``value_ensemble`` ``[*B, K]`` (SAC's target
-              critics through :meth:`from_sac_loss`), the K ensemble members. A candidate of
-              zero variance takes all the weight. Needs ``num_samples >= 2``;
-            * ``"shrinkage"``: :math:`\hat V_0 + \beta (\hat V_H - \hat V_0)`, per
-              transition, the expansion's correction to TD(0) kept in proportion to how far
-              it stands out of its own Monte-Carlo noise:
-              :math:`\beta = \max(0, 1 - (s_d^2/M) / \bar d^{\,2})` over the M paired
-              rollout differences :math:`d_m = \hat V_H^{(m)} - \hat V_0^{(m)}`
-              (:func:`~torchrl_gamma.functional.shrinkage_weight`). A correction that is all
-              noise gives TD(0) (averaged over the M next actions); one without noise gives
-              :math:`\hat V_H`. Needs ``num_samples >= 2``;
-            * fixed weights ``(w_0, …, w_H)`` (non-negative, summing to 1):
-              :math:`\sum_h w_h \hat V_h` — e.g. ``(1, 0)``: TD(0) with V(s') averaged over
-              the M rollouts' next actions (the control for what the γ-model adds);
-              ``(0.5, 0.5)`` at H = 1 equals ``"mean"``.
+            * ``"last"`` (default; alias ``"none"``, its old name):
+              :math:`\hat V = \hat V_H`, the paper's γ-MVE value
+              (:func:`~torchrl_gamma.functional.combine_last`). The estimator defaults to
+              the paper's formula; the recipe defaults to ``"inverse_variance"`` at M = 4,
+              chosen by the control benchmark (``docs/results/control.md``);
+            * ``"mean"``: MVE's mean over V̂_0..V̂_H (Feinberg et al. 2018);
+            * ``"inverse_variance"``: STEVE's per-transition inverse-variance weights
+              (Buckman et al. 2018), the variances over the M rollouts and, when the value
+              network writes ``value_ensemble`` ``[*B, K]`` (SAC's target critics through
+              :meth:`from_sac_loss`), the K members. Needs ``num_samples >= 2``;
+            * ``"shrinkage"``: :math:`\hat V_0 + \beta (\hat V_H - \hat V_0)`, β from the M
+              paired rollout differences. Needs ``num_samples >= 2``;
+            * fixed weights ``(w_0, …, w_H)`` (non-negative, summing to 1), e.g. ``(1, 0)``:
+              V̂_0, V(s') averaged over the M rollouts' next actions (a candidate, not
+              SACLoss's TD(0) target: that one is ``td0_weight``).
 
-            In both, each candidate's value is the mean over the M rollouts of the value
-            network's own output (SAC: the min over critics); the mean weights of the last
-            call are in :attr:`last_horizon_weights`.
+            Each candidate's value is the mean over the M rollouts of the value network's own
+            output (SAC: the min over critics).
         differentiable: keep gradients through the estimate.
 
     Example:
@@ -134,6 +153,9 @@ class GammaMVEEstimator(TD0Estimator):
         ...              "terminated": torch.zeros(5, 1, dtype=torch.bool)}}, [5])
         >>> est.value_estimate(td).shape
         torch.Size([5, 1])
+        >>> out = est.target(td, horizon_weighting="mean")  # explicit, est itself unchanged
+        >>> out.value_target.shape, out.expansion.weights[:, 0]
+        (torch.Size([5, 1]), tensor([0.2500, 0.2500, 0.2500, 0.2500]))
     """
 
     @dataclass
@@ -144,7 +166,7 @@ class GammaMVEEstimator(TD0Estimator):
             observation: state the γ-model, actor and value read. Defaults to ``"observation"``.
             action: action the actor writes. Defaults to ``"action"``.
             value_ensemble: optional ``[*B, K]`` per-member values the value network may
-                write; read by ``horizon_weighting="inverse_variance"`` only. Defaults to
+                write; read for the candidates' variances (STEVE's weights). Defaults to
                 ``"state_value_ensemble"``.
         """
 
@@ -179,7 +201,7 @@ class GammaMVEEstimator(TD0Estimator):
         reward_convention: str = "departure",
         entropy_coef: float | Callable[[], torch.Tensor] = 0.0,
         td0_weight: float = 0.0,
-        horizon_weighting: str | Sequence[float] = "none",
+        horizon_weighting: str | Sequence[float] | Callable = "last",
         differentiable: bool = False,
         device: torch.device | None = None,
     ) -> None:
@@ -201,9 +223,10 @@ class GammaMVEEstimator(TD0Estimator):
         self.reward_convention = reward_convention
         self.entropy_coef = entropy_coef
         self.td0_weight = td0_weight
-        self.horizon_weighting = check_horizon_weighting(horizon_weighting, self.horizon)
-        self._check_samples_for_weighting()
-        self.last_horizon_weights: torch.Tensor | None = None
+        self.horizon_weighting = horizon_weighting
+        resolve_combiner(self.horizon_weighting, self.horizon)  # fixed weights: H + 1 of them
+        self._check_samples(self.horizon_weighting, self.num_samples)
+        self.__dict__["_records"] = None
         self.__dict__["gamma_model"] = gamma_model
         self.__dict__["actor_network"] = actor_network
         self.__dict__["reward_network"] = reward_network
@@ -217,16 +240,17 @@ class GammaMVEEstimator(TD0Estimator):
 
     @td0_weight.setter
     def td0_weight(self, value: float) -> None:
-        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 1:
-            raise ValueError(f"td0_weight must be a number in [0, 1], got {value!r}")
-        self.__dict__["_td0_weight"] = float(value)
+        self.__dict__["_td0_weight"] = _check_td0_weight(value)
 
-    def _check_samples_for_weighting(self) -> None:
-        if self.horizon_weighting in SAMPLED_WEIGHTINGS and self.num_samples < 2:
-            raise ValueError(
-                f"horizon_weighting={self.horizon_weighting!r} estimates variances from the M "
-                f"rollouts, so it needs num_samples >= 2, got {self.num_samples}"
-            )
+    @property
+    def horizon_weighting(self):
+        """The combiner's name (an alias given as the name it stands for), the fixed weights
+        as a tuple, or the callable (see Args); checked against the horizon when used."""
+        return self._horizon_weighting
+
+    @horizon_weighting.setter
+    def horizon_weighting(self, value) -> None:
+        self.__dict__["_horizon_weighting"] = check_horizon_weighting(value)
 
     @staticmethod
     def _check_gammas(model_gamma, gamma):
@@ -276,7 +300,7 @@ class GammaMVEEstimator(TD0Estimator):
         num_samples: int = 1,
         reward_convention: str = "departure",
         gamma: float | None = None,
-        horizon_weighting: str | Sequence[float] = "none",
+        horizon_weighting: str | Sequence[float] | Callable = "last",
     ) -> GammaMVEEstimator:
         """Build the estimator from a TorchRL ``SACLoss`` (version 1 or 2).
 
@@ -329,8 +353,9 @@ class GammaMVEEstimator(TD0Estimator):
 
     # ------------------------------------------------------------- estimates
     # Opaque to an enclosing torch.compile (e.g. a compiled SACLoss.forward): its TensorDict
-    # plumbing would fragment that graph, and its horizon switch (TD(0) warm-up -> γ-MVE)
-    # would recompile it. Not recursive: the γ-model's own compiled kernels still run compiled.
+    # plumbing would fragment that graph, and its TD(0) weight (1 in the warm-up, then ramped
+    # down) would recompile it. Not recursive: the γ-model's own compiled kernels still run
+    # compiled.
     @torch.compiler.disable(recursive=False)
     def value_estimate(
         self,
@@ -339,16 +364,57 @@ class GammaMVEEstimator(TD0Estimator):
         next_value: torch.Tensor | None = None,
         **kwargs,
     ) -> torch.Tensor:
-        """``r_t + γ̃ (1 - terminated_t) V̂(s_{t+1})``, shape ``[*B, 1]``.
+        """``r_t + γ̃ (1 - terminated_t) V̂(s_{t+1})``, shape ``[*B, 1]``: the ``value_target``
+        of :meth:`target` with the estimator's own settings (what a TorchRL loss calls)."""
+        result = self.target(
+            tensordict, target_params=target_params, next_value=next_value, **kwargs
+        )
+        if self._records is not None:
+            self._records.append(result)
+        return result.value_target
 
-        With ``horizon=0`` (or ``td0_weight=1``) this is TorchRL's TD(0) estimate exactly
-        (``next_value``, then ``("next", value)`` in ``tensordict``, then ``value_network``).
-        With ``horizon>0`` the next value is the γ-MVE expansion; ``next_value`` enters only
-        the TD(0) part of a ``td0_weight`` mixture.
+    @contextmanager
+    def recording(self) -> Iterator[list[GammaMVETarget]]:
+        """Collect the :class:`GammaMVETarget` of every :meth:`value_estimate` call made in the
+        block, in order: how the caller of a loss (which calls ``value_estimate`` itself) sees
+        the candidates and weights of the targets it trained on. Nothing is kept afterwards.
+
+        Example:
+            >>> # with est.recording() as targets:
+            >>> #     out = loss(batch)
+            >>> # weights = targets[-1].expansion.weights  # None expansion: a TD(0) target
+        """
+        previous, records = self._records, []
+        self.__dict__["_records"] = records
+        try:
+            yield records
+        finally:
+            self.__dict__["_records"] = previous
+
+    def target(
+        self,
+        tensordict: TensorDictBase,
+        *,
+        horizon: int | None = None,
+        num_samples: int | None = None,
+        td0_weight: float | None = None,
+        horizon_weighting=None,
+        target_params: TensorDictBase | None = None,
+        next_value: torch.Tensor | None = None,
+        **kwargs,
+    ) -> GammaMVETarget:
+        """The TD target of a transition batch and the expansion it used; pure: the settings
+        given here (each defaulting to the estimator's own) apply to this call only.
+
+        With ``horizon=0`` or ``td0_weight=1`` this is TorchRL's TD(0) estimate exactly
+        (``next_value``, then ``("next", value)`` in ``tensordict``, then ``value_network``)
+        and ``expansion`` is ``None``. Otherwise the next value is the γ-MVE expansion
+        (:meth:`expand`); ``next_value`` enters only the TD(0) part of a ``td0_weight`` mixture.
         """
         if self._value_reads_own_params:
             target_params = None  # e.g. SACSoftValue: it reads the loss's target params itself
-        w = self.td0_weight
+        h = self.horizon if horizon is None else check_nonneg_int(horizon, "horizon")
+        w = self.td0_weight if td0_weight is None else _check_td0_weight(td0_weight)
 
         def td0():
             value = next_value
@@ -358,180 +424,16 @@ class GammaMVEEstimator(TD0Estimator):
                 tensordict, target_params=target_params, next_value=value, **kwargs
             )
 
-        if self.horizon == 0 or w == 1:
-            return td0()
+        if h == 0 or w == 1:
+            return GammaMVETarget(td0(), w, None)
         next_obs = tensordict.get(("next", self.tensor_keys.observation))
         with torch.set_grad_enabled(self.differentiable):
-            expanded = self.expanded_value(next_obs, target_params=target_params)
-        target = super().value_estimate(tensordict, next_value=expanded.unsqueeze(-1), **kwargs)
-        return target if w == 0 else w * td0() + (1 - w) * target
-
-    def _entropy_coef(self):
-        return self.entropy_coef() if callable(self.entropy_coef) else self.entropy_coef
-
-    def _bonus(self, td: TensorDictBase, coef) -> torch.Tensor | None:
-        if isinstance(coef, float | int) and coef == 0:
-            return None
-        log_prob = td.get(self.tensor_keys.sample_log_prob, None)
-        if log_prob is None:
-            raise ValueError(
-                f"entropy_coef is non-zero but the actor did not write "
-                f"{self.tensor_keys.sample_log_prob!r} (log π(a|s)); make it return its log-prob "
-                "or set_keys(sample_log_prob=...)"
+            expansion = self.expand(
+                next_obs,
+                horizon=h,
+                num_samples=num_samples,
+                horizon_weighting=horizon_weighting,
+                target_params=target_params,
             )
-        return -coef * log_prob
-
-    def _call(self, net, td: TensorDictBase) -> torch.Tensor:
-        return self._first_out(net, net(td), td)
-
-    @staticmethod
-    def _first_out(net, out: TensorDictBase, td: TensorDictBase) -> torch.Tensor:
-        """``net``'s first output in ``out``, ``[*T]`` (a trailing singleton dim dropped)."""
-        value = out.get(net.out_keys[0])
-        return value.squeeze(-1) if value.shape[-1:] == (1,) and value.ndim > td.ndim else value
-
-    def _sample_rollout(self, observation: torch.Tensor):
-        """M rollouts of H steps from ``observation [*B, D]``: the start td ``[M, *B]`` (a' ~ π)
-        and the rollout ``[M, *B, H]`` (under RANDOM exploration, as every call here)."""
-        keys = self.tensor_keys
-        start = observation.expand(self.num_samples, *observation.shape)  # one a' per rollout
-        td0 = self.actor_network(TensorDict({keys.observation: start}, batch_size=start.shape[:-1]))
-        rollout = gamma_rollout(
-            self.gamma_model,
-            self.actor_network,
-            start,
-            td0.get(keys.action),
-            self.horizon,
-            num_samples=1,
-            observation_key=keys.observation,
-            action_key=keys.action,
-            exploration_type=None,
-        )[0]  # [M, *B, H]
-        return td0, rollout
-
-    def _values(self, td: TensorDictBase, target_params, ensemble: bool = False):
-        """The value network on ``td``: ``[*T]``, and with ``ensemble`` its members
-        ``[K, *T]`` (``None`` when it writes no ``value_ensemble``)."""
-        with (
-            target_params.to_module(self.value_network, preserve_module_state=False)
-            if target_params is not None
-            else nullcontext()
-        ):
-            out = self.value_network(td)
-        value = self._first_out(self.value_network, out, td)
-        if not ensemble:
-            return value
-        members = out.get(self.tensor_keys.value_ensemble, None)
-        return value, None if members is None else members.movedim(-1, 0)
-
-    def expanded_value(
-        self, observation: torch.Tensor, target_params: TensorDictBase | None = None
-    ) -> torch.Tensor:
-        r"""V̂(s) for ``observation [*B, D]`` -> ``[*B]`` (Theorem 2, see the class docstring).
-
-        ``target_params``, if given, are loaded into ``value_network`` for the bootstrap V.
-        """
-        if self.horizon_weighting != "none":
-            return self.horizon_candidates(observation, target_params)[2]
-        batch = observation.shape[:-1]
-        m = self.num_samples
-        coef = self._entropy_coef()
-        with set_exploration_type(ExplorationType.RANDOM):
-            td0, rollout = self._sample_rollout(observation)
-            rewards = self._call(self.reward_network, rollout.copy())  # [M, *B, H]
-            last = rollout[..., -1].copy()  # s_H with a_H: a value module may reuse the action
-            v_last = self._values(last, target_params)  # [M, *B]
-            first_reward = None
-            if self.reward_convention == "departure":
-                first_reward = self._call(self.reward_network, td0.copy()).mean(0)
-        bonus = self._bonus(rollout, coef)
-        first_bonus = self._bonus(td0, coef)
-        if bonus is not None:
-            bonus = bonus.reshape(rewards.shape).mean(0)
-            first_bonus = first_bonus.reshape(m, *batch).mean(0)
-        return gamma_mve_value(
-            rewards.mean(0),
-            v_last.mean(0),
-            model_gamma=self.model_gamma,
-            value_gamma=float(self.gamma),
-            convention=self.reward_convention,
-            first_reward=first_reward,
-            step_bonus=bonus,
-            first_bonus=first_bonus,
-        )
-
-    def horizon_candidates(
-        self, observation: torch.Tensor, target_params: TensorDictBase | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        r"""The candidates :math:`\hat V_0, …, \hat V_H` of ``observation [*B, D]``, their
-        variances and their combination by ``horizon_weighting``.
-
-        :math:`\hat V_h` is the γ-MVE value of the first h rollout steps with the bootstrap
-        :math:`V(s_h)` (:math:`\hat V_0 = V(s', a')`), averaged over the M rollouts; its
-        variance is taken over the M rollouts × K value-ensemble members (K = 1 without
-        ``value_ensemble``), unbiased, as STEVE does.
-
-        Returns:
-            ``(candidates [H + 1, *B], variances [H + 1, *B], combined [*B])``; with
-            ``horizon_weighting="none"`` the combination is :math:`\hat V_H`.
-        """
-        self._check_samples_for_weighting()
-        batch = observation.shape[:-1]
-        m, horizon = self.num_samples, self.horizon
-        coef = self._entropy_coef()
-        with set_exploration_type(ExplorationType.RANDOM):
-            td0, rollout = self._sample_rollout(observation)
-            rewards = self._call(self.reward_network, rollout.copy())  # [M, *B, H]
-            # V at s' (with a') and at every rollout step s_n (with a_n): [M, *B, H + 1]
-            steps = torch.cat([td0.unsqueeze(-1), rollout.select(*td0.keys(True, True))], -1)
-            value, members = self._values(steps.copy(), target_params, ensemble=True)
-            first_reward = None
-            if self.reward_convention == "departure":
-                first_reward = self._call(self.reward_network, td0.copy())  # [M, *B]
-        bonus = self._bonus(rollout, coef)
-        first_bonus = self._bonus(td0, coef)
-        if bonus is not None:
-            bonus = bonus.reshape(rewards.shape)
-            first_bonus = first_bonus.reshape(m, *batch)
-        # row 0: the value network's own value; rows 1..K: its ensemble members
-        values = value.unsqueeze(0) if members is None else torch.cat([value[None], members])
-        k = values.shape[0]
-        cands = []
-        for h in range(horizon + 1):
-            cands.append(
-                gamma_mve_value(
-                    rewards[..., :h].expand(k, *rewards.shape[:-1], h),
-                    values[..., h],
-                    model_gamma=self.model_gamma,
-                    value_gamma=float(self.gamma),
-                    convention=self.reward_convention,
-                    first_reward=first_reward,
-                    step_bonus=None if bonus is None else bonus[..., :h],
-                    first_bonus=first_bonus,
-                )
-            )  # [K', M, *B]
-        per_sample = torch.stack(cands)  # [H + 1, K', M, *B]
-        candidates = per_sample[:, 0].mean(1)
-        spread = per_sample[:, 0] if members is None else per_sample[:, 1:].flatten(1, 2)
-        variances = spread.var(1) if spread.shape[1] > 1 else torch.zeros_like(candidates)
-        if self.horizon_weighting == "inverse_variance":  # the weights once, per transition
-            per_transition = inverse_variance_weights(variances, 0)
-            combined = (per_transition * candidates).sum(0)  # = combine_horizons(...)
-            weights = per_transition.flatten(1).mean(1)
-        elif self.horizon_weighting == "shrinkage":  # V̂_0 + β (V̂_H - V̂_0), per transition
-            beta = shrinkage_weight(per_sample[-1, 0] - per_sample[0, 0], dim=0)  # [*B]
-            combined = (1 - beta) * candidates[0] + beta * candidates[-1]  # β ∈ {0, 1}: exact
-            weights = torch.zeros(horizon + 1, dtype=candidates.dtype, device=candidates.device)
-            weights[0], weights[-1] = 1 - beta.mean(), beta.mean()
-        elif self.horizon_weighting == "mean":
-            combined = candidates.mean(0)
-            weights = torch.full((horizon + 1,), 1 / (horizon + 1), dtype=candidates.dtype)
-        elif isinstance(self.horizon_weighting, tuple):  # re-checked: horizon may have changed
-            combined = combine_horizons(candidates, self.horizon_weighting)
-            weights = candidates.new_tensor(self.horizon_weighting)
-        else:
-            combined = candidates[-1]
-            weights = torch.zeros(horizon + 1, dtype=candidates.dtype, device=candidates.device)
-            weights[-1] = 1
-        self.last_horizon_weights = weights.detach()
-        return candidates, variances, combined
+        y = super().value_estimate(tensordict, next_value=expansion.value.unsqueeze(-1), **kwargs)
+        return GammaMVETarget(y if w == 0 else w * td0() + (1 - w) * y, w, expansion)
