@@ -283,7 +283,7 @@ class Parts:
     gamma_trainer: GammaModelTrainer | None = None
     reward_loss: RewardModelLoss | None = None
     reward_optimizer: torch.optim.Optimizer | None = None
-    gmve_horizon: int = 0  # the configured H; the estimator runs at H = 0 during warm-up
+    gmve_horizon: int = 0  # the configured H; TD(0) targets (td0_weight = 1) during warm-up
     # gmve.oracle_diagnostic: the same estimator on an exact (simulated) γ-model
     oracle_estimator: GammaMVEEstimator | None = None
     counters: dict = field(
@@ -421,9 +421,8 @@ def update(
         # (counted in γ-model updates, this one included; an oracle counts SAC updates)
         done = parts.counters["gamma_updates" if parts.gamma_trainer else "sac_updates"]
         since = done + (parts.gamma_trainer is None) - cfg.gmve.warmup_updates  # 1: first
-        est.horizon = parts.gmve_horizon if since > 0 else 0
-        if since > 0 and cfg.gmve.switch_on_updates > 0:  # ramp TD(0) out, not a step
-            est.td0_weight = max(0.0, 1.0 - since / cfg.gmve.switch_on_updates)
+        ramp = cfg.gmve.switch_on_updates  # ramp TD(0) out, not a step
+        est.td0_weight = 1.0 if since <= 0 else max(0.0, 1.0 - since / ramp) if ramp else 0.0
     batch = replay_buffer.sample(cfg.replay_buffer.batch_size)
     if parts.reward_loss is not None:
         out = parts.reward_loss(batch)

@@ -98,7 +98,7 @@ def test_simulator_preset_expands_with_the_oracle_and_trains_no_gamma_model(tmp_
     buffer.extend(env.rollout(100, break_when_any_done=False).reshape(-1))
     for n in range(1, 53):  # warm-up 50 SAC updates on TD(0), then γ-MVE targets
         common.update(parts, buffer, cfg, with_metrics=False)
-        assert est.horizon == (1 if n > 50 else 0), n
+        assert (est.horizon, est.td0_weight) == (1, 0.0 if n > 50 else 1.0), n
 
 
 def test_switch_on_ramps_the_td0_weight_down_after_the_warmup():
@@ -115,7 +115,7 @@ def test_switch_on_ramps_the_td0_weight_down_after_the_warmup():
     for _ in range(9):
         common.update(parts, buffer, cfg, with_metrics=False)
         seen.append((est.horizon, est.td0_weight))
-    assert seen == [(0, 0.0)] * 3 + [(1, 0.75), (1, 0.5), (1, 0.25), (1, 0.0), (1, 0.0), (1, 0.0)]
+    assert seen == [(1, 1.0)] * 3 + [(1, 0.75), (1, 0.5), (1, 0.25), (1, 0.0), (1, 0.0), (1, 0.0)]
 
 
 @pytest.mark.parametrize("weighting", ["inverse_variance", "shrinkage"])
