@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -51,9 +50,10 @@ def load_policy(env: str, policy_dir: Path, frames: int, smoke: bool):
     Returns ``(actor, transitions TensorDict, policy id)``; the id hashes the actor's weights
     and keys the ground-truth cache.
     """
-    sys.path.insert(0, str(ROOT / "recipes"))
-    import common
     from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    from recipes.sac_gmve import train
+    from torchrl_gamma.recipes.builders import build_parts
 
     ckpt = policy_dir / "checkpoints" / "last.pt"
     cfg = policy_config(env, frames, policy_dir, smoke)
@@ -63,13 +63,13 @@ def load_policy(env: str, policy_dir: Path, frames: int, smoke: bool):
         threads = torch.get_num_threads()
         torch.set_num_threads(1)  # like every Ray task: a sweep beside it keeps its cores
         try:
-            common.train(cfg)
+            train(cfg)
         finally:
             torch.set_num_threads(threads)
     state = torch.load(ckpt, weights_only=False)
     saved = state["fingerprint"]
     cfg.network = saved["network"]  # build the networks the checkpoint holds
-    parts = common.build_parts(cfg, make_env(env), torch.device("cpu"))
+    parts = build_parts(cfg, make_env(env), torch.device("cpu"))
     parts.sac_loss.load_state_dict(state["sac_loss"])
     rb = ReplayBuffer(storage=LazyTensorStorage(saved["replay_buffer"]["size"]))
     rb.load_state_dict(state["replay_buffer"])

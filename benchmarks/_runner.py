@@ -15,7 +15,7 @@ node, ``--out`` on shared storage — which is also what lets a task that a node
 short resume from its checkpoint elsewhere (Ray retries tasks whose worker died, up to
 ``max_retries`` times). When the driver stops — Ctrl-C, ``kill``, a finished job — Ray cancels
 its tasks and stops their processes: no orphan keeps writing (and the run-directory lock,
-``recipes/run_lock.py``, refuses a second writer even if one did).
+``torchrl_gamma/recipes/run_lock.py``, refuses a second writer even if one did).
 """
 
 from __future__ import annotations
@@ -30,8 +30,8 @@ from pathlib import Path
 
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
-sys.path.insert(0, str(ROOT / "recipes"))
-from ray_runtime import import_ray, ray_init_kwargs  # noqa: E402
+sys.path.insert(0, str(ROOT))  # the recipes (recipes/) as a package
+from torchrl_gamma.recipes.ray_runtime import import_ray, ray_init_kwargs  # noqa: E402
 
 __all__ = ["add_runner_arguments", "ray_session", "run_tasks"]
 
@@ -54,7 +54,7 @@ def add_runner_arguments(parser, workers: int = 2) -> None:
 def _task_environment() -> dict:
     """What a task process needs, on any node: the benchmarks and recipes importable (paths of
     this checkout, the same on every node), one thread per task, no progress bars."""
-    path = [str(BENCH), str(ROOT / "recipes")]
+    path = [str(BENCH), str(ROOT)]
     if os.environ.get("PYTHONPATH"):
         path.append(os.environ["PYTHONPATH"])
     return {

@@ -1,6 +1,6 @@
 """Collection speed of the recipe's collectors: TorchRL ``Collector`` against ``RayCollector``.
 
-The recipe's own collector (``recipes/common.py:make_collector``) with the recipe's SAC actor,
+The recipe's own collector (``torchrl_gamma.recipes.collectors.make_collector``) with the recipe's SAC actor,
 ``frames_per_batch`` 200 and the policy's weights pushed after every batch, as ``train`` does
 (no gradient updates in between: this times collection only). Configurations, each rebuilt in
 every round and the rounds interleaved so drift hits all alike:
@@ -27,7 +27,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from _csvio import write_csv  # noqa: E402
 
@@ -43,9 +42,12 @@ CONFIGS = {
 
 def time_collector(env_name: str, overrides: list[str], frames: int, batch: int):
     """(start-up seconds, steady frames/s) of one collector over ``frames`` frames."""
-    import common
     import torch
     from hydra import compose, initialize_config_dir
+
+    from torchrl_gamma.envs import make_env
+    from torchrl_gamma.recipes.builders import build_parts
+    from torchrl_gamma.recipes.collectors import make_collector
 
     with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
         cfg = compose(
@@ -57,12 +59,14 @@ def time_collector(env_name: str, overrides: list[str], frames: int, batch: int)
                 *overrides,
             ],
         )
-    env = common.make_env(env_name, seed=0)
-    _, actor = common.make_sac(env, cfg, torch.device("cpu"))
+    env, c = make_env(env_name, seed=0), cfg.collector
+    actor = build_parts(cfg, env, torch.device("cpu")).actor  # the SAC recipe's actor
     start = time.perf_counter()
-    collector = common.make_collector(
-        cfg, lambda: common.make_env(env_name, seed=0), actor, frames, 0, torch.device("cpu")
-    )
+    collector = make_collector(
+        env_name, 0, actor, frames_per_batch=c.frames_per_batch, total_frames=frames,
+        init_random_frames=0, device=torch.device("cpu"), num_workers=c.num_workers,
+        backend=c.backend, ray_address=c.ray_address,
+    )  # fmt: skip
     first, seen = None, 0
     for data in collector:
         seen += data.numel()

@@ -1,6 +1,6 @@
 """Sample efficiency: SAC vs SAC + MVE vs SAC + γ-MVE, several seeds, equal env-step budgets.
 
-Every run is the recipe itself (``recipes/common.train``) with the method's overrides, so the
+Every run is the recipe itself (``recipes/sac_gmve.py:train``) with the method's overrides, so the
 methods differ only in their value targets. Runs go to ``<out>/runs/<env>/<method>/seed<k>``;
 a finished run (``summary.json``) is skipped and an interrupted one resumes from its checkpoint,
 so the script can be killed and started again. Runs execute as Ray tasks (``_runner.py``: one
@@ -202,9 +202,8 @@ def run_one(
     from hydra import compose, initialize_config_dir
 
     torch.set_num_threads(1)
-    sys.path.insert(0, str(ROOT / "recipes"))
-    import common
-    from run_lock import RunDirLock
+    from recipes.sac_gmve import train
+    from torchrl_gamma.recipes.run_lock import RunDirLock
 
     run_dir = Path(run_dir)
     with RunDirLock(run_dir):  # taken before the resume check: no other writer from here on
@@ -216,7 +215,7 @@ def run_one(
         name, overrides = run_overrides(env, method, seed, frames, run_dir, smoke, evidence)
         with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
             cfg = compose(name, overrides=overrides)
-        summary = common.train(cfg, lock=False)
+        summary = train(cfg, lock=False)
         history = torch.load(summary["checkpoint"], weights_only=False)["history"]
         with open(run_dir / "curve.csv", "w", newline="") as f:
             w = csv.writer(f)

@@ -27,19 +27,21 @@ from pathlib import Path
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
 sys.path.insert(0, str(BENCH))
-sys.path.insert(0, str(ROOT / "recipes"))
 from _csvio import write_csv  # noqa: E402
 
 
 def correction_stats(run_dir: Path, transitions: int, samples: int, seed: int = 0) -> dict:
     """The correction's statistics for one finished run (see the module docstring)."""
-    import common
     import torch
     from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
     from torchrl.data import LazyTensorStorage, ReplayBuffer
 
     from torchrl_gamma.envs import make_env
     from torchrl_gamma.functional import shrinkage_weight
+    from torchrl_gamma.recipes.builders import build_parts
+    from torchrl_gamma.recipes.checkpoint import load_checkpoint
+    from torchrl_gamma.recipes.config import FINGERPRINT_KEYS
 
     summary = json.loads((run_dir / "summary.json").read_text())
     overrides = [o for o in summary["overrides"] if o != "resume=true"]
@@ -48,11 +50,14 @@ def correction_stats(run_dir: Path, transitions: int, samples: int, seed: int = 
         cfg = compose(config, overrides=overrides)
     if cfg.value_target != "gmve" or cfg.gmve.horizon < 1:
         raise SystemExit(f"{run_dir}: not a γ-MVE run (value_target={cfg.value_target})")
-    state = common.load_checkpoint(run_dir / "checkpoints" / "last.pt", cfg)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    fingerprint = {k: resolved[k] for k in FINGERPRINT_KEYS}
+    state = load_checkpoint(run_dir / "checkpoints" / "last.pt", fingerprint=fingerprint)
     env = make_env(cfg.env.name, seed=cfg.seed, device="cpu")
-    parts = common.build_parts(cfg, env, torch.device("cpu"))
+    parts = build_parts(cfg, env, torch.device("cpu"))
     buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.replay_buffer.size), batch_size=transitions)
-    common.restore(parts, buffer, state)
+    parts.load_state_dict(state)
+    buffer.load_state_dict(state["replay_buffer"])
     est = parts.sac_loss.value_estimator
     # one rollout per call, ``samples`` calls: each call pairs V̂_0 and V̂_H on the same a'
     est.horizon, est.num_samples, est.horizon_weighting = cfg.gmve.horizon, 1, "mean"

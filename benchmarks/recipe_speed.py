@@ -1,6 +1,6 @@
 """The SAC and SAC + γ-MVE recipes' training loops side by side: frames/s and where time goes.
 
-One process, one torch thread, the recipe's own parts (``recipes/common.py:build_parts``,
+One process, one torch thread, the recipe's own parts (``torchrl_gamma.recipes.builders.build_parts``,
 ``update``) at its default configuration (Pendulum), γ-MVE targets on (past the TD(0)
 warm-up). Each "round" is what the recipe does per collector batch: collect
 ``frames_per_batch`` frames with the current actor, extend the replay buffer, run one update per
@@ -35,7 +35,7 @@ from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
+sys.path.insert(0, str(ROOT))  # recipes/ as a package, for the recipe's own update step
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _csvio import write_csv  # noqa: E402
 
@@ -80,38 +80,38 @@ class Recipe:
     """One recipe's parts, replay buffer, collector and logger, instrumented by phase."""
 
     def __init__(self, label, config_name, overrides, data, compile_backend=None):
-        import common
         import torch
         from hydra import compose, initialize_config_dir
         from torchrl.data import LazyTensorStorage, ReplayBuffer
         from torchrl.record.loggers import get_logger
 
+        from recipes.sac_gmve import update
         from torchrl_gamma.envs import make_env
+        from torchrl_gamma.recipes.builders import build_parts
+        from torchrl_gamma.recipes.collectors import make_collector
+        from torchrl_gamma.recipes.compile import compile_parts
 
         with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
             self.cfg = cfg = compose(config_name, overrides=list(overrides))
-        self.label, self.common = label, common
+        self.label, self.update = label, update
         torch.manual_seed(0)
         env = make_env(cfg.env.name, seed=0)
-        self.parts = parts = common.build_parts(cfg, env, torch.device("cpu"))
+        self.parts = parts = build_parts(cfg, env, torch.device("cpu"))
         self.buffer = ReplayBuffer(
             storage=LazyTensorStorage(cfg.replay_buffer.size),
             batch_size=cfg.replay_buffer.batch_size,
         )
         self.buffer.extend(data.clone())  # the same replay data for every recipe
         if parts.gamma_loss is not None:
-            model = parts.gamma_loss.gamma_model
-            model.fit_normalization(data["observation"])
-            parts.gamma_loss.target_gamma_model_params.data.update_(
-                parts.gamma_loss.gamma_model_params.data
-            )
+            parts.gamma_loss.fit_normalization(data["observation"])
             parts.counters["gamma_updates"] = cfg.gmve.warmup_updates + 1  # γ-MVE targets on
         self.compile_s = 0.0
         if compile_backend is not None:
-            common.compile_parts(parts, backend=compile_backend)
-        self.collector = common.make_collector(
-            cfg, lambda: make_env(cfg.env.name, seed=1), parts.actor, 10**9, 0, "cpu"
-        )
+            compile_parts(parts, backend=compile_backend)
+        self.collector = make_collector(
+            cfg.env.name, 1, parts.actor, frames_per_batch=cfg.collector.frames_per_batch,
+            total_frames=10**9, init_random_frames=0, device="cpu",
+        )  # fmt: skip
         self.batches = iter(self.collector)
         self.logger = get_logger(
             "csv", logger_name=tempfile.mkdtemp(prefix="recipe_speed_"), experiment_name=str(label)
@@ -142,7 +142,7 @@ class Recipe:
         n = data.numel()
         t_updates = time.perf_counter()
         for i in range(n):
-            metrics = self.common.update(self.parts, self.buffer, self.cfg, with_metrics=i == n - 1)
+            metrics = self.update(self.parts, self.buffer, self.cfg, with_metrics=i == n - 1)
         self.phases.add("update (total)", time.perf_counter() - t_updates)
         t_log = time.perf_counter()
         for key, value in metrics.items():

@@ -1,25 +1,21 @@
-"""The SAC baseline: ``recipes/sac_gmve.py`` with TD(0) value targets and no γ-model.
+"""The SAC baseline: the loop of ``recipes/sac_gmve.py`` with TD(0) value targets, no γ-model.
 
-python recipes/sac.py                 # same defaults, same code, only the value target differs
+    python recipes/sac.py                 # same defaults and code; only the value target differs
+
+``recipes/config/sac.yaml`` is ``sac_gmve.yaml`` with ``value_target: td0``.
 """
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import hydra
-from omegaconf import DictConfig
+from sac_gmve import train  # this folder is on the path of a script run from it
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import report, train, update  # noqa: E402
-
-__all__ = ["main", "update"]
+from torchrl_gamma.recipes.cli import report, run_or_exit
 
 
 @hydra.main(config_path="config", config_name="sac", version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    report(train(cfg))
+def main(cfg) -> None:
+    report(run_or_exit(train, cfg))
 
 
 if __name__ == "__main__":

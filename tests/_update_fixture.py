@@ -19,7 +19,6 @@ from pathlib import Path
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
 os.environ.setdefault("RL_WARNINGS", "False")
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "update_golden.json"
@@ -50,38 +49,36 @@ COMMON = [
 
 def build(case: str, overrides=()):
     """The recipe's config, parts and a filled replay buffer for ``case`` (seeded)."""
-    import common
     from hydra import compose, initialize_config_dir
     from torchrl.data import LazyTensorStorage, ReplayBuffer
 
     from torchrl_gamma.envs import make_env
+    from torchrl_gamma.recipes.builders import build_parts
 
     name, case_overrides, steps = CASES[case]
     with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
         cfg = compose(name, overrides=[*COMMON, *case_overrides, *overrides])
     torch.manual_seed(0)
     env = make_env(cfg.env.name, seed=0)
-    parts = common.build_parts(cfg, env, torch.device("cpu"))
+    parts = build_parts(cfg, env, torch.device("cpu"))
     buffer = ReplayBuffer(storage=LazyTensorStorage(1000), batch_size=cfg.replay_buffer.batch_size)
     buffer.extend(env.rollout(600, break_when_any_done=False).reshape(-1))
     if parts.gamma_loss is not None:
-        parts.gamma_loss.gamma_model.fit_normalization(buffer[:600]["observation"])
-        parts.gamma_loss.target_gamma_model_params.data.update_(
-            parts.gamma_loss.gamma_model_params.data
-        )
+        parts.gamma_loss.fit_normalization(buffer[:600]["observation"])
     return cfg, parts, buffer
 
 
 def recorded_updates(case: str, compile_backend: str | None = None) -> list[dict[str, float]]:
     """The metrics of ``CASES[case]``'s updates; ``compile_backend``: as ``compile=true``."""
-    import common
+    from recipes.sac_gmve import update
+    from torchrl_gamma.recipes.compile import compile_parts
 
     cfg, parts, buffer = build(case)
     if compile_backend is not None:
-        common.compile_parts(parts, backend=compile_backend)
+        compile_parts(parts, backend=compile_backend)
     records = []
     for _ in range(CASES[case][2]):
-        metrics = common.update(parts, buffer, cfg)
+        metrics = update(parts, buffer, cfg)
         records.append({k: float(v) for k, v in sorted(metrics.items())})
     return records
 

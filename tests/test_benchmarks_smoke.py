@@ -48,6 +48,7 @@ def test_recipe_speed_smoke_writes_every_table(tmp_path, monkeypatch, capsys):
     assert len(tables["estimator"]) == 1 + 3 and len(tables["flow_bound"]) == 1 + 2
 
 
+@pytest.mark.slow
 def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypatch, capsys):
     """Two methods x two seeds on 300 frames, through the recipe; then a rerun skips them."""
     monkeypatch.setattr(sys, "argv", ["control.py", "--smoke", "--out", str(tmp_path)])
@@ -171,6 +172,7 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path,
     assert control.EVIDENCE_FRAMES == 10_000
 
 
+@pytest.mark.slow
 def test_collector_speed_smoke_times_the_ray_collector_beside_the_local_one(
     tmp_path, capsys, monkeypatch
 ):
@@ -184,6 +186,7 @@ def test_collector_speed_smoke_times_the_ray_collector_beside_the_local_one(
     assert all(float(r.split(",")[2]) > 0 for r in rows[1:])
 
 
+@pytest.mark.slow
 def test_sweep_overhead_smoke_runs_both_runners(tmp_path, capsys, monkeypatch):
     monkeypatch.syspath_prepend(str(BENCH))
     import sweep_overhead
@@ -195,6 +198,7 @@ def test_sweep_overhead_smoke_runs_both_runners(tmp_path, capsys, monkeypatch):
     assert "overhead" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     """Tiny run: trains a policy, ground truth, two γ-model families, plus any saved
     GammaModelModule given by --load; writes per-start and summary CSVs and the figures."""

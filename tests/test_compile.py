@@ -51,20 +51,22 @@ def test_compiled_kernels_trace_whole_and_match_eager(family):
     assert not dynamo_utils.counters["graph_break"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sac_loss", [False, True])
 def test_compiled_recipe_update_does_not_recompile_after_warmup(sac_loss):
     """TD(0) warm-up, the switch to γ-MVE targets, then 30 more updates: no new graph."""
-    import common
+    from recipes.sac_gmve import update
+    from torchrl_gamma.recipes.compile import compile_parts
 
     cfg, parts, buffer = build("gmve_flow", ["gmve.warmup_updates=4"])
-    common.compile_parts(parts, backend="eager", sac_loss=sac_loss)
+    compile_parts(parts, backend="eager", sac_loss=sac_loss)
     for _ in range(10):  # 4 updates on TD(0) targets, then γ-MVE targets
-        common.update(parts, buffer, cfg, with_metrics=False)
+        update(parts, buffer, cfg, with_metrics=False)
     assert parts.sac_loss.value_estimator.horizon == 1
     graphs = dynamo_utils.counters["stats"]["unique_graphs"]
     breaks = dict(dynamo_utils.counters["graph_break"])
     for _ in range(30):
-        common.update(parts, buffer, cfg, with_metrics=False)
+        update(parts, buffer, cfg, with_metrics=False)
     assert dynamo_utils.counters["stats"]["unique_graphs"] == graphs
     assert sum(dynamo_utils.counters["graph_break"].values()) == sum(breaks.values())
     # the breaks that remain, both known: the estimator reads γ̃ as a Python float (item()),
@@ -75,6 +77,7 @@ def test_compiled_recipe_update_does_not_recompile_after_warmup(sac_loss):
         assert any("GammaMVEEstimator.value_estimate" in reason for reason in breaks)
 
 
+@pytest.mark.slow
 def test_inductor_compiled_update_gives_the_recorded_losses():
     """Inductor-compiled kernels and SAC loss, eager random draws: the golden losses to float
     rounding (the cold compilation costs about a minute on 2 CPU cores)."""

@@ -146,7 +146,7 @@ def test_sac_alpha_reads_the_clamped_alpha_without_writing():
 
 
 def test_oracle_diagnostic_changes_neither_estimator():
-    import common  # recipes/, on sys.path through _update_fixture
+    from torchrl_gamma.recipes.oracle import oracle_diagnostic
 
     cfg, parts, buffer = build("gmve_flow", ["gmve.oracle_diagnostic=true"])
     est, oracle = parts.sac_loss.value_estimator, parts.oracle_estimator
@@ -154,7 +154,7 @@ def test_oracle_diagnostic_changes_neither_estimator():
     before = _settings(est), _settings(oracle)
     batch = buffer.sample()
     state = torch.get_rng_state()
-    metrics = common.oracle_diagnostic(parts, batch, num_samples=4)
+    metrics = oracle_diagnostic(est, oracle, batch, num_samples=4)
     assert (_settings(est), _settings(oracle)) == before
     assert torch.equal(torch.get_rng_state(), state)  # a forked random stream
     assert {"gmve_diag/target_bias", "gmve_diag/td0_rmse_vs_oracle"} <= set(metrics)

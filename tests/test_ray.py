@@ -12,15 +12,13 @@ from pathlib import Path
 import pytest
 import torch
 
+from recipes.sac_gmve import train
+from tests.test_recipes import config
+from torchrl_gamma.envs import WorkerEnv, make_env
+from torchrl_gamma.recipes.config import ConfigError, validate_config
+from torchrl_gamma.recipes.run_lock import RunDirLock, RunLockedError
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
-sys.path.insert(0, str(ROOT / "tests"))
-
-import common  # noqa: E402
-from run_lock import RunDirLock, RunLockedError  # noqa: E402
-from test_recipes import config  # noqa: E402
-
-from torchrl_gamma.envs import WorkerEnv, make_env  # noqa: E402
 
 torch.set_num_threads(1)
 
@@ -32,7 +30,7 @@ def test_lock_refuses_a_second_writer_and_frees_on_exit(tmp_path):
             RunDirLock(tmp_path).acquire()
         # another process is refused too (flock is arbitrated by the kernel)
         probe = (
-            f"import sys; sys.path.insert(0, {str(ROOT / 'recipes')!r}); from run_lock import *\n"
+            "import sys\nfrom torchrl_gamma.recipes.run_lock import *\n"
             f"try:\n    RunDirLock({str(tmp_path)!r}).acquire()\n"
             "except RunLockedError:\n    sys.exit(3)\n"
         )
@@ -43,8 +41,8 @@ def test_lock_refuses_a_second_writer_and_frees_on_exit(tmp_path):
         [
             sys.executable,
             "-c",
-            f"import sys, time; sys.path.insert(0, {str(ROOT / 'recipes')!r})\n"
-            f"from run_lock import RunDirLock; RunDirLock({str(tmp_path)!r}).acquire()\n"
+            "import time\nfrom torchrl_gamma.recipes.run_lock import RunDirLock\n"
+            f"RunDirLock({str(tmp_path)!r}).acquire()\n"
             "print('held', flush=True); time.sleep(60)",
         ],
         stdout=subprocess.PIPE,
@@ -61,7 +59,7 @@ def test_lock_refuses_a_second_writer_and_frees_on_exit(tmp_path):
 def test_recipe_refuses_a_run_dir_in_use(tmp_path):
     with RunDirLock(tmp_path):
         with pytest.raises(RunLockedError, match="is being written by another process"):
-            common.train(config(name="sac", run_dir=tmp_path))
+            train(config(name="sac", run_dir=tmp_path))
     assert not (tmp_path / "checkpoints").exists()  # refused before writing anything
 
 
@@ -77,7 +75,7 @@ def test_collector_workers_have_their_own_seeds():
 
 
 def test_missing_ray_names_the_extra(monkeypatch):
-    import ray_runtime
+    from torchrl_gamma.recipes import ray_runtime
 
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(ImportError, match=r'pip install "torchrl-gamma\[ray\]"'):
@@ -85,16 +83,17 @@ def test_missing_ray_names_the_extra(monkeypatch):
 
 
 # ------------------------------------------------------------------ recipe on Ray
+@pytest.mark.slow
 def test_ray_collector_counts_frames_and_updates_like_the_local_one(tmp_path):
     ray = pytest.importorskip("ray")  # the test extra installs it: skipped only by hand
-    local = common.train(config(run_dir=tmp_path / "local"))
+    local = train(config(run_dir=tmp_path / "local"))
     cfg = config(
         overrides=["collector.backend=ray", "collector.num_workers=2"], run_dir=tmp_path / "ray"
     )
-    stopped = common.train(cfg, stop_after_frames=150)  # a killed run ...
+    stopped = train(cfg, stop_after_frames=150)  # a killed run ...
     assert stopped["stopped_early"] and stopped["frames"] == 150
     cfg.resume = True
-    remote = common.train(cfg)  # ... resumed from its checkpoint, on Ray again
+    remote = train(cfg)  # ... resumed from its checkpoint, on Ray again
     assert not ray.is_initialized()  # the collector shut down the instance it started
     assert remote["resumed_from_frames"] == 150
     for key in ("frames", "counters", "replay_buffer_size"):
@@ -106,11 +105,12 @@ def test_ray_collector_counts_frames_and_updates_like_the_local_one(tmp_path):
 
 
 def test_bad_collector_backend_is_refused(tmp_path):
-    with pytest.raises(common.ConfigError, match="collector.backend must be 'local' or 'ray'"):
-        common.validate_config(config(overrides=["collector.backend=mpi"], run_dir=tmp_path))
+    with pytest.raises(ConfigError, match="collector.backend must be 'local' or 'ray'"):
+        validate_config(config(overrides=["collector.backend=mpi"], run_dir=tmp_path))
 
 
 # ------------------------------------------------------------ sweep: kill and resume
+@pytest.mark.slow
 def test_a_task_that_exits_reaches_the_driver_with_its_message():
     """A sweep task's SystemExit (e.g. a run finished under other overrides) would end its Ray
     worker, be retried and surface as a bare WorkerCrashedError; the runner raises it as an
@@ -129,6 +129,7 @@ def _checkpoint_frames(run_dir: Path) -> int:
     return torch.load(path, weights_only=False)["frames"] if path.exists() else 0
 
 
+@pytest.mark.slow
 def test_control_sweep_on_ray_resumes_killed_runs(tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "sweep"

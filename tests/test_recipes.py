@@ -2,20 +2,22 @@
 resume continues exactly, bad configs and checkpoints fail loudly."""
 
 import os
-import sys
 from pathlib import Path
 
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+from recipes.sac_gmve import train, update
+from torchrl_gamma.envs import make_env
+from torchrl_gamma.recipes.builders import build_parts
+from torchrl_gamma.recipes.checkpoint import CheckpointError
+from torchrl_gamma.recipes.collectors import evaluate, make_collector
+from torchrl_gamma.recipes.config import ConfigError, validate_config
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
 os.environ["TQDM_DISABLE"] = "1"
-
-import common  # noqa: E402
-
-from torchrl_gamma.envs import make_env  # noqa: E402
 
 # "++": set, or add where a γ-model group lacks the key (gamma_model=simulator trains nothing)
 TINY = [
@@ -48,7 +50,7 @@ def config(name="sac_gmve", overrides=(), run_dir=None, flow=True):
 
 
 def test_sac_gmve_smoke(tmp_path):
-    summary = common.train(config(run_dir=tmp_path))
+    summary = train(config(run_dir=tmp_path))
     c = summary["counters"]
     # 300 frames, updates start after 100 random frames at UTD 1: 200 of each update
     assert c["gamma_updates"] == c["sac_updates"] == 200 and c["reward_updates"] == 0
@@ -82,22 +84,22 @@ def test_simulator_preset_expands_with_the_oracle_and_trains_no_gamma_model(tmp_
     from torchrl_gamma.validation import SimulatorGammaModel
 
     cfg = config(overrides=["gamma_model=simulator"], run_dir=tmp_path)
-    summary = common.train(cfg)
+    summary = train(cfg)
     assert summary["counters"]["gamma_updates"] == 0
     assert summary["counters"]["sac_updates"] == 200
     state = torch.load(summary["checkpoint"], weights_only=False)
     assert "gamma_loss" not in state
     env = make_env("pendulum", seed=0)
-    parts = common.build_parts(cfg, env, torch.device("cpu"))
+    parts = build_parts(cfg, env, torch.device("cpu"))
     est = parts.sac_loss.value_estimator
     assert isinstance(est.gamma_model, SimulatorGammaModel)
     assert est.gamma_model.actor is parts.actor and parts.gamma_trainer is None
     optimised = {id(p) for g in parts.sac_optimizer.param_groups for p in g["params"]}
     assert optimised == {id(p) for p in parts.sac_loss.parameters()}  # SAC's only
-    buffer = common.ReplayBuffer(storage=common.LazyTensorStorage(500), batch_size=32)
+    buffer = ReplayBuffer(storage=LazyTensorStorage(500), batch_size=32)
     buffer.extend(env.rollout(100, break_when_any_done=False).reshape(-1))
     for n in range(1, 53):  # warm-up 50 SAC updates on TD(0), then γ-MVE targets
-        common.update(parts, buffer, cfg, with_metrics=False)
+        update(parts, buffer, cfg, with_metrics=False)
         assert (est.horizon, est.td0_weight) == (1, 0.0 if n > 50 else 1.0), n
 
 
@@ -108,12 +110,12 @@ def test_switch_on_ramps_the_td0_weight_down_after_the_warmup():
         overrides=["gamma_model=simulator", "gmve.warmup_updates=3", "gmve.switch_on_updates=4"]
     )
     env = make_env("pendulum", seed=0)
-    parts = common.build_parts(cfg, env, torch.device("cpu"))
-    buffer = common.ReplayBuffer(storage=common.LazyTensorStorage(500), batch_size=32)
+    parts = build_parts(cfg, env, torch.device("cpu"))
+    buffer = ReplayBuffer(storage=LazyTensorStorage(500), batch_size=32)
     buffer.extend(env.rollout(100, break_when_any_done=False).reshape(-1))
     est, seen = parts.sac_loss.value_estimator, []
     for _ in range(9):
-        common.update(parts, buffer, cfg, with_metrics=False)
+        update(parts, buffer, cfg, with_metrics=False)
         seen.append((est.horizon, est.td0_weight))
     assert seen == [(1, 1.0)] * 3 + [(1, 0.75), (1, 0.5), (1, 0.25), (1, 0.0), (1, 0.0), (1, 0.0)]
 
@@ -126,7 +128,7 @@ def test_sampled_weightings_train_and_log_their_weights(weighting, tmp_path):
         overrides=[f"gmve.horizon_weighting={weighting}", "gmve.num_samples=2"],
         run_dir=tmp_path,
     )
-    summary = common.train(cfg)
+    summary = train(cfg)
     assert summary["counters"]["sac_updates"] == 200
     logs = Path(summary["logs"])
     w0 = [float(line.split(",")[1]) for line in next(logs.rglob("gmve/weight_h0.csv")).open()]
@@ -140,8 +142,8 @@ def test_fixed_horizon_weights_from_the_command_line_reach_the_estimator():
     from torchrl_gamma.envs import make_env
 
     cfg = config(overrides=["gmve.horizon_weighting=[1.0,0.0]", "gmve.num_samples=4"])
-    common.validate_config(cfg)
-    parts = common.build_parts(cfg, make_env("pendulum", seed=0), torch.device("cpu"))
+    validate_config(cfg)
+    parts = build_parts(cfg, make_env("pendulum", seed=0), torch.device("cpu"))
     est = parts.sac_loss.value_estimator
     assert est.horizon_weighting == (1.0, 0.0) and est.num_samples == 4
 
@@ -150,7 +152,7 @@ def test_oracle_diagnostic_is_logged_and_leaves_training_unchanged(tmp_path):
     runs = {}
     for flag in ("false", "true"):
         cfg = config(overrides=[f"gmve.oracle_diagnostic={flag}"], run_dir=tmp_path / flag)
-        runs[flag] = common.train(cfg)
+        runs[flag] = train(cfg)
     logs = {p.stem for p in Path(runs["true"]["logs"]).rglob("*.csv")}
     assert {"target_bias", "target_rmse", "target_noise_rmse", "td0_bias_vs_oracle"} <= logs, logs
     assert not any(p.stem == "target_bias" for p in Path(runs["false"]["logs"]).rglob("*.csv"))
@@ -158,13 +160,13 @@ def test_oracle_diagnostic_is_logged_and_leaves_training_unchanged(tmp_path):
 
 
 def test_sac_baseline_smoke_has_no_gamma_model(tmp_path):
-    summary = common.train(config("sac", run_dir=tmp_path))
+    summary = train(config("sac", run_dir=tmp_path))
     assert summary["counters"]["gamma_updates"] == 0
     assert summary["counters"]["sac_updates"] == 200
 
 
 def test_learned_reward_and_two_workers(tmp_path):
-    summary = common.train(
+    summary = train(
         config(overrides=["gmve.reward=learned", "collector.num_workers=2"], run_dir=tmp_path)
     )
     assert summary["counters"]["reward_updates"] == 200
@@ -174,7 +176,7 @@ def test_learned_reward_and_two_workers(tmp_path):
 def test_mve_preset(tmp_path):
     cfg = config(overrides=["+preset=mve"], run_dir=tmp_path, flow=False)
     assert cfg.gmve.model_gamma == 0.0 and cfg.gamma_model.type == "gaussian"
-    summary = common.train(cfg)
+    summary = train(cfg)
     assert summary["counters"]["gamma_updates"] == 200
 
 
@@ -188,38 +190,39 @@ def test_flow_matching_gamma_model_preset(tmp_path):
         flow=False,
     )
     assert cfg.gamma_model.objective == "td2_cfm"
-    summary = common.train(cfg)
+    summary = train(cfg)
     assert summary["counters"]["gamma_updates"] == summary["counters"]["sac_updates"] == 200
     state = torch.load(summary["checkpoint"], weights_only=False)
     assert any("net" in k for k in state["gamma_loss"])
     env = make_env("pendulum", seed=0)
-    parts = common.build_parts(cfg, env, torch.device("cpu"))
+    parts = build_parts(cfg, env, torch.device("cpu"))
     assert isinstance(parts.gamma_loss.gamma_model, FlowMatchingGammaModel)
     assert parts.sac_loss.value_estimator.gamma_model.inner is parts.gamma_loss.gamma_model
 
 
 def test_wandb_offline_logger(tmp_path):
-    summary = common.train(config(overrides=["logger.backend=wandb"], run_dir=tmp_path))
+    summary = train(config(overrides=["logger.backend=wandb"], run_dir=tmp_path))
     assert list(Path(tmp_path).rglob("offline-run-*")), "wandb wrote no offline run"
     assert summary["frames"] == 300
 
 
 def test_resume_continues_without_lost_or_repeated_frames(tmp_path):
     cfg = config(run_dir=tmp_path)
-    first = common.train(cfg, stop_after_frames=150)  # "killed" right after the checkpoint
+    first = train(cfg, stop_after_frames=150)  # "killed" right after the checkpoint
     assert first["stopped_early"] and first["frames"] == 150
     state = torch.load(first["checkpoint"], weights_only=False)
     assert state["frames"] == 150 and state["counters"]["sac_updates"] == 50
     # parameters restore exactly
-    env = common.make_env("pendulum", seed=0)
-    parts = common.build_parts(cfg, env, torch.device("cpu"))
-    rb = common.ReplayBuffer(storage=common.LazyTensorStorage(1000), batch_size=32)
-    common.restore(parts, rb, state)
+    env = make_env("pendulum", seed=0)
+    parts = build_parts(cfg, env, torch.device("cpu"))
+    rb = ReplayBuffer(storage=LazyTensorStorage(1000), batch_size=32)
+    parts.load_state_dict(state)
+    rb.load_state_dict(state["replay_buffer"])
     for key, value in parts.sac_loss.state_dict().items():
         assert torch.equal(value, state["sac_loss"][key]), key
     assert len(rb) == 150
     cfg.resume = True
-    second = common.train(cfg)
+    second = train(cfg)
     assert second["frames"] == 300 and second["replay_buffer_size"] == 300
     assert second["counters"]["sac_updates"] == 200  # 50 before the kill + 150 after
     history = torch.load(second["checkpoint"], weights_only=False)["history"]
@@ -229,25 +232,25 @@ def test_resume_continues_without_lost_or_repeated_frames(tmp_path):
 
 def test_corrupt_and_mismatched_checkpoints_raise(tmp_path):
     cfg = config(run_dir=tmp_path)
-    common.train(cfg, stop_after_frames=150)
-    with pytest.raises(common.CheckpointError, match="exists: pass resume=true"):
-        common.train(cfg)
+    train(cfg, stop_after_frames=150)
+    with pytest.raises(CheckpointError, match="exists: pass resume=true"):
+        train(cfg)
     other = config(overrides=["network.hidden_sizes=[64,64]"], run_dir=tmp_path)
     other.resume = True
-    with pytest.raises(common.CheckpointError, match=r"different configuration in \['network'\]"):
-        common.train(other)
+    with pytest.raises(CheckpointError, match=r"different configuration in \['network'\]"):
+        train(other)
     ckpt = Path(tmp_path) / "checkpoints" / "last.pt"
     ckpt.write_bytes(ckpt.read_bytes()[:1000])
     cfg.resume = True
-    with pytest.raises(common.CheckpointError, match="corrupt or unreadable"):
-        common.train(cfg)
+    with pytest.raises(CheckpointError, match="corrupt or unreadable"):
+        train(cfg)
 
 
 def test_resume_without_checkpoint_raises(tmp_path):
     cfg = config(run_dir=tmp_path)
     cfg.resume = True
-    with pytest.raises(common.CheckpointError, match="no checkpoint at"):
-        common.train(cfg)
+    with pytest.raises(CheckpointError, match="no checkpoint at"):
+        train(cfg)
 
 
 @pytest.mark.parametrize(
@@ -291,8 +294,8 @@ def test_resume_without_checkpoint_raises(tmp_path):
     ],
 )
 def test_config_validation(overrides, match, tmp_path):
-    with pytest.raises(common.ConfigError, match=match):
-        common.validate_config(config(overrides=overrides, run_dir=tmp_path))
+    with pytest.raises(ConfigError, match=match):
+        validate_config(config(overrides=overrides, run_dir=tmp_path))
 
 
 @pytest.mark.parametrize("loss_function", ["l2", "smooth_l1"])
@@ -306,7 +309,7 @@ def test_critic_loss_function(loss_function):
     torch.manual_seed(0)
     cfg = config(name="sac", overrides=[f"optim.loss_function={loss_function}"], flow=False)
     env = make_env("pendulum", seed=0)
-    loss = common.build_parts(cfg, env, torch.device("cpu")).sac_loss
+    loss = build_parts(cfg, env, torch.device("cpu")).sac_loss
     batch = env.rollout(32, break_when_any_done=False)
     bias = loss.qvalue_network_params["module", "4", "bias"]  # the critics' output bias
     grads, values = [], []
@@ -333,7 +336,7 @@ def test_value_expansion_samples_respect_the_observation_space(clamp):
 
     cfg = config(overrides=[f"gmve.clamp_to_observation_spec={str(clamp).lower()}"])
     env = make_env("pendulum", seed=0)
-    parts = common.build_parts(cfg, env, torch.device("cpu"))
+    parts = build_parts(cfg, env, torch.device("cpu"))
     used = parts.sac_loss.value_estimator.gamma_model
     trained = parts.gamma_loss.gamma_model
     if not clamp:
@@ -357,9 +360,9 @@ def test_evaluation_reports_the_fraction_of_episodes_that_reach_the_goal():
         lambda o: torch.sign(o[..., 1:2]) + (o[..., 1:2] == 0), ["observation"], ["action"]
     )
     idle = TensorDictModule(lambda o: torch.zeros_like(o[..., :1]), ["observation"], ["action"])
-    ret, goal = common.evaluate(env, pump, episodes=2)
+    ret, goal = evaluate(env, pump, episodes=2)
     assert goal == 1.0 and ret > -200
-    ret, goal = common.evaluate(env, idle, episodes=1)
+    ret, goal = evaluate(env, idle, episodes=1)
     assert goal == 0.0 and ret < -400
 
 
@@ -381,13 +384,16 @@ def test_multi_process_workers_act_with_the_weights_of_the_last_update_policy_we
 
     cfg = config(overrides=["collector.num_workers=2", "collector.frames_per_batch=20"])
     actor = TensorDictModule(_ConstantAction(), ["observation"], ["action"])
-    collector = common.make_collector(
-        cfg,
-        lambda: make_env("pendulum", seed=0),
+    c = cfg.collector
+    collector = make_collector(
+        "pendulum",
+        0,
         actor,
+        frames_per_batch=c.frames_per_batch,
         total_frames=-1,
         init_random_frames=0,
         device=torch.device("cpu"),
+        num_workers=c.num_workers,
     )
     try:
         batches = iter(collector)
@@ -401,3 +407,71 @@ def test_multi_process_workers_act_with_the_weights_of_the_last_update_policy_we
         assert torch.all(next(batches)["action"] == -0.5)
     finally:
         collector.shutdown()
+
+
+def _non_finite_entries(state) -> int:
+    """Non-finite entries in every floating tensor of a checkpoint (nested dicts, lists), but
+    its replay buffer: env data, whose storage past the filled rows is uninitialised memory."""
+    if torch.is_tensor(state):
+        return int((~torch.isfinite(state)).sum()) if state.is_floating_point() else 0
+    if isinstance(state, dict):
+        return sum(_non_finite_entries(v) for k, v in state.items() if k != "replay_buffer")
+    if isinstance(state, list | tuple):
+        return sum(_non_finite_entries(v) for v in state)
+    if hasattr(state, "items"):  # TensorDict
+        return sum(_non_finite_entries(v) for _, v in state.items(True, True))
+    return 0
+
+
+@pytest.mark.parametrize(
+    "name,override,quantity",
+    [("sac", "optim.lr=1e6", "sac"), ("sac_gmve", "gamma_model.lr=1e6", "gamma_model")],
+)
+def test_a_diverging_run_stops_and_its_checkpoint_stays_finite(name, override, quantity, tmp_path):
+    """A learning rate of 1e6 drives the losses (or the optimiser's moments) to NaN/inf: the run
+    stops at that round, names the update and the quantity, and never writes that state."""
+    from torchrl_gamma.recipes.guard import NonFiniteError
+
+    cfg = config(name, overrides=[override, "checkpoint.every=50"], run_dir=tmp_path)
+    with pytest.raises(NonFiniteError, match=rf"{quantity} .*(nan|inf|not finite).*lr=1"):
+        train(cfg)
+    state = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=False)
+    assert state["frames"] >= 100  # the random phase's checkpoints were written ...
+    assert _non_finite_entries(state) == 0  # ... and nothing non-finite after them
+    if name == "sac":  # fixed, the run resumes from that sound state and finishes
+        cfg.optim.lr, cfg.resume = 3e-4, True
+        summary = train(cfg)
+        assert summary["frames"] == 300 and summary["resumed_from_frames"] == state["frames"]
+        final = torch.load(summary["checkpoint"], weights_only=False)
+        assert _non_finite_entries(final) == 0
+
+
+def test_a_users_mistake_is_one_line_and_exit_status_2(tmp_path):
+    """From the command line: the message, no traceback, no hydra tail."""
+    import subprocess
+    import sys
+
+    run_dir = tmp_path / "run"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    (run_dir / "checkpoints" / "last.pt").write_bytes(b"not a checkpoint")
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "sac.py"), f"run_dir={run_dir}", "resume=true"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "TQDM_DISABLE": "1"},
+    )
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: checkpoint"), proc.stderr
+    assert "Traceback" not in proc.stderr and "HYDRA_FULL_ERROR" not in proc.stderr
+
+
+def test_a_bug_still_shows_its_traceback():
+    from torchrl_gamma.recipes.cli import run_or_exit
+
+    def bug():
+        raise KeyError("a genuine bug")
+
+    with pytest.raises(KeyError, match="a genuine bug"):
+        run_or_exit(bug)

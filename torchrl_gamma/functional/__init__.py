@@ -36,6 +36,7 @@ from torchrl_gamma.functional.targets import (
     gaussian_log_prob,
     sample_bootstrapped,
 )
+from torchrl_gamma.functional.td0_schedule import td0_weight_schedule
 
 __all__ = [
     "earth_movers_distance",
@@ -64,5 +65,6 @@ __all__ = [
     "negative_binomial_pmf",
     "rollout_weights",
     "sample_bootstrapped",
+    "td0_weight_schedule",
     "terminal_weight",
 ]

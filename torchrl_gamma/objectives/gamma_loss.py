@@ -243,6 +243,31 @@ class GammaModelLoss(LossModule):
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
 
+    @torch.no_grad()
+    def fit_normalization(self, observation: torch.Tensor) -> None:
+        """Fit the γ-model's normalisation to ``observation`` ``[N, D]``, in the model and in
+        its target copy alike.
+
+        Fitting the model alone (``loss.gamma_model.fit_normalization``) after the loss is
+        built leaves the target on the old statistics: its samples would then be decoded with
+        other statistics than the model's (``td2_cfm`` refuses to train on that). This sets
+        both, in place (``SoftUpdate`` holds the target's tensors).
+
+        Example:
+            >>> from tensordict.nn import TensorDictModule
+            >>> from torchrl_gamma import FlowGammaModel
+            >>> actor = TensorDictModule(torch.nn.Linear(2, 1), ["observation"], ["action"])
+            >>> loss = GammaModelLoss(FlowGammaModel(2, 1, num_layers=1, hidden_sizes=(8,)),
+            ...                       actor_network=actor, gamma=0.5)
+            >>> loss.fit_normalization(torch.randn(100, 2) * 3 + 1)
+            >>> target = loss.target_gamma_model_params["param"]
+            >>> bool((target["obs_loc"] == loss.gamma_model.param.obs_loc).all())
+            True
+        """
+        self.gamma_model.fit_normalization(observation)
+        online = self.gamma_model_params.get("param")
+        self.target_gamma_model_params.get("param").data.update_(online.data)
+
     # ----------------------------------------------------------------- sampling
     @torch.no_grad()
     def next_action(self, next_observation: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,5 @@
+"""The SAC + γ-MVE recipe and its SAC baseline (run as scripts: ``python recipes/sac_gmve.py``).
+
+Importable from a checkout's root (``from recipes.sac_gmve import train, update``), as the tests
+and benchmarks do.
+"""

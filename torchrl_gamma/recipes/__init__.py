@@ -1,0 +1,1 @@
+"""The recipes' building blocks (hydra-free, plain arguments): what recipes/*.py assemble."""

@@ -1,0 +1,176 @@
+"""The recipes' configuration: checked once, before anything is built.
+
+The recipes (``recipes/sac_gmve.py``, ``recipes/sac.py``) read their settings with hydra; this
+module takes the result as any nested mapping with attribute access (hydra's ``DictConfig``, or
+a ``types.SimpleNamespace``), so that it needs no hydra itself. Fields and their meaning:
+``recipes/config/sac_gmve.yaml`` and ``docs/recipes.md``.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import torch
+
+from torchrl_gamma.envs import ENVIRONMENTS
+from torchrl_gamma.functional.horizon_weights import SAMPLED_WEIGHTINGS, check_horizon_weighting
+from torchrl_gamma.validation import DYNAMICS
+
+__all__ = [
+    "CRITIC_LOSSES",
+    "FINGERPRINT_KEYS",
+    "GAMMA_MODEL_TYPES",
+    "ConfigError",
+    "horizon_weighting",
+    "resolve_device",
+    "seed_everything",
+    "validate_config",
+]
+
+GAMMA_MODEL_TYPES = ("flow", "gan", "gaussian", "flow_matching", "simulator")
+# the critic's regression loss (TorchRL's SACLoss ``loss_function``): l2 is the paper's
+# ½(Q - y)², whose minimiser is the mean of the target; smooth_l1 (Huber, δ = 1; TorchRL's
+# default) has a gradient of ±1 once |Q - y| > 1 and so regresses towards the target's median
+CRITIC_LOSSES = ("l2", "smooth_l1", "l1")
+# Config sections whose change makes a checkpoint unusable (network shapes, what is trained).
+FINGERPRINT_KEYS = ("env", "value_target", "network", "gamma_model", "gmve", "replay_buffer")
+
+
+class ConfigError(ValueError):
+    """An impossible configuration, caught before training starts."""
+
+
+def horizon_weighting(weighting):
+    """``gmve.horizon_weighting`` as the estimator takes it: a name, or a plain list of numbers
+    (the command line's ``[w0,w1]`` arrives as a config list).
+
+    Example:
+        >>> horizon_weighting("mean"), horizon_weighting((0.75, 0.25))
+        ('mean', [0.75, 0.25])
+    """
+    if isinstance(weighting, str) or not isinstance(weighting, Sequence | Mapping):
+        return weighting
+    return list(weighting)
+
+
+def validate_config(cfg) -> None:
+    """Fail fast, with the fix, on settings that cannot work.
+
+    Raises:
+        ConfigError: what was given, what is expected, and the override that fixes it.
+    """
+    if cfg.env.name not in ENVIRONMENTS:
+        raise ConfigError(
+            f"unknown env {cfg.env.name!r}; available: {sorted(ENVIRONMENTS)} (e.g. env=pendulum)"
+        )
+    if cfg.value_target not in ("gmve", "td0"):
+        raise ConfigError(f"value_target must be 'gmve' or 'td0', got {cfg.value_target!r}")
+    if cfg.device not in ("auto", "cpu", "cuda"):
+        raise ConfigError(f"device must be auto, cpu or cuda, got {cfg.device!r}")
+    if cfg.device == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("device=cuda but no CUDA device is available; use device=auto or cpu")
+    _check_collector(cfg.collector)
+    if cfg.optim.utd_ratio <= 0:
+        raise ConfigError(f"optim.utd_ratio must be > 0, got {cfg.optim.utd_ratio}")
+    if cfg.optim.loss_function not in CRITIC_LOSSES:
+        raise ConfigError(
+            f"optim.loss_function must be one of {list(CRITIC_LOSSES)}, got "
+            f"{cfg.optim.loss_function!r} (l2: the paper's ½(Q - y)²)"
+        )
+    if cfg.logger.backend not in ("wandb", "csv", "tensorboard"):
+        raise ConfigError(
+            f"logger.backend must be wandb, csv or tensorboard, got {cfg.logger.backend!r}"
+        )
+    if cfg.value_target == "gmve":
+        _check_gmve(cfg)
+
+
+def _check_collector(c) -> None:
+    if not 0 <= c.init_random_frames < c.total_frames:
+        raise ConfigError(
+            f"collector.init_random_frames ({c.init_random_frames}) must be >= 0 and below "
+            f"collector.total_frames ({c.total_frames}), or no update would ever run"
+        )
+    if c.frames_per_batch < 1 or c.num_workers < 1:
+        raise ConfigError("collector.frames_per_batch and collector.num_workers must be >= 1")
+    if c.backend not in ("local", "ray"):
+        raise ConfigError(f"collector.backend must be 'local' or 'ray', got {c.backend!r}")
+    if c.frames_per_batch % c.num_workers:
+        raise ConfigError(
+            f"collector.frames_per_batch ({c.frames_per_batch}) must be a multiple of "
+            f"collector.num_workers ({c.num_workers})"
+        )
+
+
+def _check_gmve(cfg) -> None:
+    g, gt = cfg.gmve.model_gamma, cfg.optim.gamma
+    if not 0 <= g <= gt < 1:
+        raise ConfigError(
+            f"need 0 <= gmve.model_gamma <= optim.gamma < 1, got model_gamma={g}, gamma={gt}: "
+            "a γ-model rollout can only be re-weighted to a longer horizon"
+        )
+    if cfg.gamma_model.burn_in_gamma > g:
+        raise ConfigError(
+            f"gamma_model.burn_in_gamma ({cfg.gamma_model.burn_in_gamma}) must be <= "
+            f"gmve.model_gamma ({g}); set gamma_model.burn_in_gamma={g}"
+        )
+    if cfg.gmve.reward not in ("analytic", "learned"):
+        raise ConfigError(f"gmve.reward must be analytic or learned, got {cfg.gmve.reward!r}")
+    if cfg.gmve.reward == "analytic" and ENVIRONMENTS[cfg.env.name].analytic_reward is None:
+        raise ConfigError(
+            f"env {cfg.env.name!r} has no analytic reward module; use gmve.reward=learned"
+        )
+    if cfg.gmve.reward_convention == "arrival" and cfg.gmve.reward == "analytic":
+        raise ConfigError(
+            "the environments' analytic rewards are departure-convention (r(s_t, a_t)); "
+            "gmve.reward_convention=arrival would read them wrongly"
+        )
+    if cfg.gamma_model.type not in GAMMA_MODEL_TYPES:
+        raise ConfigError(
+            f"gamma_model.type must be one of {GAMMA_MODEL_TYPES} (config group "
+            f"gamma_model=...), got {cfg.gamma_model.type!r}"
+        )
+    for key in ("warmup_updates", "switch_on_updates"):
+        value = cfg.gmve[key]
+        if not (isinstance(value, int) and value >= 0):
+            raise ConfigError(f"gmve.{key} must be an integer >= 0, got {value!r}")
+    try:
+        weighting = check_horizon_weighting(
+            horizon_weighting(cfg.gmve.horizon_weighting), cfg.gmve.horizon
+        )
+    except ValueError as err:
+        raise ConfigError(
+            f"gmve.horizon_weighting: {err} (e.g. gmve.horizon_weighting=mean, or "
+            "gmve.horizon_weighting=[0.5,0.5] at gmve.horizon=1)"
+        ) from None
+    if weighting in SAMPLED_WEIGHTINGS and cfg.gmve.num_samples < 2:
+        raise ConfigError(
+            f"gmve.horizon_weighting={weighting} estimates variances from the γ-model's "
+            f"rollouts: set gmve.num_samples >= 2 (got {cfg.gmve.num_samples})"
+        )
+    oracle_users = {
+        "gmve.oracle_diagnostic": cfg.gmve.oracle_diagnostic,
+        "gamma_model=simulator": cfg.gamma_model.type == "simulator",
+    }
+    for setting, used in oracle_users.items():
+        if used and cfg.env.name not in DYNAMICS:
+            raise ConfigError(
+                f"{setting} needs a batched simulator of the env; env "
+                f"{cfg.env.name!r} has none (available: {sorted(DYNAMICS)})"
+            )
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` → CUDA when present, else CPU; ``cpu`` / ``cuda`` as given."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python's, numpy's legacy and torch's generators."""
+    random.seed(seed)
+    np.random.seed(seed)  # noqa: NPY002 - seeds legacy-RNG users (some envs)
+    torch.manual_seed(seed)
