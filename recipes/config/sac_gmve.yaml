@@ -53,11 +53,12 @@ gmve:
   reward_lr: 1.0e-3
   warmup_updates: 2000    # TD(0) targets until the γ-model has had this many updates
   switch_on_updates: 0    # then mix TD(0) out linearly over this many updates (0: at once)
-  # Default chosen by measurement (docs/results/control.md, docs/ablations.md): STEVE's weights
-  # were the only setting at or above SAC's mean AUC on both Pendulum and Acrobot over 5 seeds. The paper's
-  # setting is horizon_weighting=none num_samples=1 (benchmarks/control.py: gmve_paper).
+  # Default chosen by measurement (docs/results/control.md, docs/ablations.md): STEVE's
+  # weights were the only setting at or above SAC's mean AUC on both Pendulum and Acrobot over
+  # 5 seeds. The paper's setting is horizon_weighting=last num_samples=1 (gmve_paper).
   horizon_weighting: inverse_variance
-                          # none: the H-step γ-MVE value | mean: mean of horizons 0..H (MVE) |
+                          # last: the H-step γ-MVE value (old name: none) | mean: mean of
+                          # horizons 0..H (MVE) |
                           # inverse_variance: STEVE's per-transition 1/variance weights over
                           # horizons 0..H (needs num_samples >= 2; logs gmve/weight_h<h>) |
                           # shrinkage: V̂_0 + β (V̂_H - V̂_0) per transition, β = max(0, 1 -

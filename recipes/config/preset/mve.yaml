@@ -9,5 +9,5 @@ gmve:
   model_gamma: 0.0
   # the classic MVE baseline (Feinberg et al. 2018, H = 1): one model sample, no weighting
   # (the γ-MVE defaults use STEVE's weights over M = 4 rollouts)
-  horizon_weighting: none
+  horizon_weighting: last
   num_samples: 1
