@@ -24,7 +24,7 @@ from pathlib import Path
 
 import hydra
 from omegaconf import OmegaConf
-from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data import ReplayBuffer
 from tqdm import tqdm
 
 from torchrl_gamma.envs import make_env
@@ -41,13 +41,14 @@ from torchrl_gamma.recipes.checkpoint import (
 from torchrl_gamma.recipes.cli import report, run_or_exit
 from torchrl_gamma.recipes.collectors import evaluate, make_collector
 from torchrl_gamma.recipes.compile import compile_parts
+from torchrl_gamma.recipes.config import fingerprint as config_fingerprint
 from torchrl_gamma.recipes.config import (
-    FINGERPRINT_KEYS,
     resolve_device,
     seed_everything,
     validate_config,
 )
 from torchrl_gamma.recipes.logs import make_logger, plot_history
+from torchrl_gamma.recipes.nstep import make_replay_buffer
 from torchrl_gamma.recipes.oracle import oracle_diagnostic
 from torchrl_gamma.recipes.run_lock import RunDirLock
 
@@ -123,7 +124,7 @@ def _train(cfg, stop_after_frames: int | None) -> dict:
     # ---- set-up: resume point, seeds, env, networks, losses, buffer, collector, logger
     device, run_dir = resolve_device(cfg.device), Path(cfg.run_dir)
     ckpt_path = run_dir / "checkpoints" / "last.pt"
-    fingerprint = {k: OmegaConf.to_container(cfg, resolve=True)[k] for k in FINGERPRINT_KEYS}
+    fingerprint = config_fingerprint(OmegaConf.to_container(cfg, resolve=True))
     if ckpt_path.exists() and not cfg.resume:
         raise CheckpointError(
             f"{ckpt_path} exists: pass resume=true to continue that run, or choose another "
@@ -136,10 +137,10 @@ def _train(cfg, stop_after_frames: int | None) -> dict:
     env = make_env(cfg.env.name, seed=cfg.seed)
     eval_env = make_env(cfg.env.name, seed=cfg.seed + 10_000)
     parts = build_parts(cfg, env, device)
-    buffer = ReplayBuffer(
-        storage=LazyTensorStorage(cfg.replay_buffer.size, device=device),
-        batch_size=cfg.replay_buffer.batch_size,
-    )
+    buffer = make_replay_buffer(
+        cfg.replay_buffer.size, cfg.replay_buffer.batch_size, device=device,
+        nstep=cfg.optim.nstep, gamma=cfg.optim.gamma,
+    )  # fmt: skip
     frames, history = 0, []
     if state is not None:
         parts.load_state_dict(state)

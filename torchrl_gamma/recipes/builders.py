@@ -25,6 +25,7 @@ from torchrl_gamma.objectives import DiscountSchedule, GammaModelLoss, GammaMode
 from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
 from torchrl_gamma.recipes.config import horizon_weighting
 from torchrl_gamma.recipes.guard import NonFiniteGuard
+from torchrl_gamma.recipes.nstep import use_nstep_targets
 from torchrl_gamma.validation import SimulatorGammaModel
 from torchrl_gamma.value import GammaMVEEstimator
 
@@ -289,6 +290,8 @@ def _build_parts(cfg, env, device: torch.device) -> Parts:
         gamma=cfg.optim.gamma,
         device=device,
     )
+    if cfg.optim.nstep > 1:  # the buffer stores n-step windows (recipes.nstep)
+        use_nstep_targets(sac_loss)
     optimizer = make_adam(sac_loss.parameters(), lr=cfg.optim.lr)
     parts = Parts(sac_loss, actor, optimizer, ForeachSoftUpdate(sac_loss, tau=cfg.optim.tau))
     if cfg.value_target == "td0":

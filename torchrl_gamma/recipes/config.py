@@ -23,6 +23,7 @@ __all__ = [
     "FINGERPRINT_KEYS",
     "GAMMA_MODEL_TYPES",
     "ConfigError",
+    "fingerprint",
     "horizon_weighting",
     "resolve_device",
     "seed_everything",
@@ -74,6 +75,7 @@ def validate_config(cfg) -> None:
     _check_collector(cfg.collector)
     if cfg.optim.utd_ratio <= 0:
         raise ConfigError(f"optim.utd_ratio must be > 0, got {cfg.optim.utd_ratio}")
+    _check_nstep(cfg)
     if cfg.optim.loss_function not in CRITIC_LOSSES:
         raise ConfigError(
             f"optim.loss_function must be one of {list(CRITIC_LOSSES)}, got "
@@ -85,6 +87,33 @@ def validate_config(cfg) -> None:
         )
     if cfg.value_target == "gmve":
         _check_gmve(cfg)
+
+
+def _check_nstep(cfg) -> None:
+    n = cfg.optim.nstep
+    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
+        raise ConfigError(f"optim.nstep must be an integer >= 1, got {n!r}")
+    if n > 1 and cfg.value_target != "td0":
+        raise ConfigError(
+            f"optim.nstep={n} needs value_target=td0 (recipes/sac.py): the γ-model and the "
+            "reward model train on single-step transitions, which an n-step buffer no longer "
+            "holds; use optim.nstep=1 with γ-MVE"
+        )
+    if n > 1 and (cfg.collector.num_workers > 1 or cfg.collector.backend != "local"):
+        raise ConfigError(
+            f"optim.nstep={n} needs one local collector worker (collector.num_workers=1, "
+            "collector.backend=local): n-step windows follow one trajectory stream"
+        )
+
+
+def fingerprint(cfg: Mapping) -> dict:
+    """What a checkpoint must have been written with to be resumed under ``cfg`` (a plain,
+    resolved mapping): the sections that shape the networks and the replay data, and
+    ``optim.nstep`` when it is not 1 (n-step windows change what the buffer holds)."""
+    found = {k: cfg[k] for k in FINGERPRINT_KEYS}
+    if cfg["optim"].get("nstep", 1) != 1:
+        found["nstep"] = cfg["optim"]["nstep"]
+    return found
 
 
 def _check_collector(c) -> None:
