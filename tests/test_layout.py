@@ -116,3 +116,22 @@ def test_the_package_imports_without_the_extras():
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-3000:]
+
+
+@pytest.mark.slow
+def test_the_wheel_and_sdist_build_and_pass_twine_check(tmp_path):
+    """``python -m build`` and ``twine check``; the wheel holds the package and nothing else
+    (installing it alone in a fresh venv and running the README example: scripts/check_wheel.sh)."""
+    import zipfile
+
+    build = [sys.executable, "-m", "build", "--no-isolation", "--outdir", str(tmp_path), str(ROOT)]
+    proc = subprocess.run(build, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    dists = sorted(str(p) for p in tmp_path.iterdir())
+    twine = subprocess.run(
+        [sys.executable, "-m", "twine", "check", *dists], capture_output=True, text=True
+    )
+    assert twine.returncode == 0 and twine.stdout.count("PASSED") == 2, twine.stdout
+    (wheel,) = tmp_path.glob("*.whl")
+    tops = {name.split("/")[0] for name in zipfile.ZipFile(wheel).namelist()}
+    assert {t for t in tops if not t.endswith(".dist-info")} == {"torchrl_gamma"}
