@@ -43,7 +43,8 @@ def rational_quadratic_spline(
     min_bin_width: float = 1e-3,
     min_bin_height: float = 1e-3,
     min_derivative: float = 1e-3,
-) -> tuple[torch.Tensor, torch.Tensor]:
+    with_logabsdet: bool = True,
+) -> tuple[torch.Tensor, torch.Tensor | None]:
     r"""Monotone rational-quadratic spline y = g(x) on ``[left, right] -> [bottom, top]``.
 
     With K bins of widths w_k and heights h_k (softmax of the unnormalised values, floored by
@@ -69,6 +70,8 @@ def rational_quadratic_spline(
         unnormalized_widths, unnormalized_heights: ``[*B, K]``.
         unnormalized_derivatives: ``[*B, K + 1]`` (slopes at the K + 1 knots).
         inverse: evaluate g⁻¹ instead of g.
+        with_logabsdet: ``False`` skips the log-derivative (``None`` is returned in its
+            place): a sampler that discards it saves its arithmetic; the outputs are the same.
 
     Returns:
         ``(outputs [*B], logabsdet [*B])``: g(x) and log g'(x), or g⁻¹(y) and -log g'(g⁻¹(y)).
@@ -116,6 +119,8 @@ def rational_quadratic_spline(
         discriminant = b.pow(2) - 4 * a * c  # >= 0 for a monotone spline (no host check)
         root = (2 * c) / (-b - torch.sqrt(discriminant))
         outputs = root * input_bin_widths + input_cumwidths
+        if not with_logabsdet:
+            return outputs, None
         theta_one_minus_theta = root * (1 - root)
         denominator = input_delta + (
             (input_derivatives + input_derivatives_plus_one - 2 * input_delta)
@@ -138,6 +143,8 @@ def rational_quadratic_spline(
         (input_derivatives + input_derivatives_plus_one - 2 * input_delta) * theta_one_minus_theta
     )
     outputs = input_cumheights + numerator / denominator
+    if not with_logabsdet:
+        return outputs, None
     derivative_numerator = input_delta.pow(2) * (
         input_derivatives_plus_one * theta.pow(2)
         + 2 * input_delta * theta_one_minus_theta

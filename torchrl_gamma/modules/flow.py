@@ -74,7 +74,24 @@ class MaskFreeRQSplineCoupling(PiecewiseRationalQuadraticCouplingTransform):
         # Boundary derivative logit: softplus(c) + min_derivative == 1 (linear tails).
         self._boundary_logit = float(np.log(np.exp(1 - self.min_derivative) - 1))
 
-    def _piecewise_cdf(self, inputs, transform_params, inverse=False):
+    def inverse_outputs(self, inputs: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        """``inverse(inputs, context)[0]`` without the log-determinant: what sampling needs.
+
+        The same operations as nflows' ``CouplingTransform.inverse`` on ``inputs [N, D]`` (no
+        unconditional transform here), less the log-derivative arithmetic.
+        """
+        identity_split = inputs[:, self.identity_features, ...]
+        params = self.transform_net(identity_split, context)
+        params = params.reshape(inputs.shape[0], self.num_transform_features, -1)
+        transform_split, _ = self._piecewise_cdf(
+            inputs[:, self.transform_features, ...], params, inverse=True, with_logabsdet=False
+        )
+        outputs = torch.empty_like(inputs)
+        outputs[:, self.identity_features] = identity_split
+        outputs[:, self.transform_features] = transform_split
+        return outputs
+
+    def _piecewise_cdf(self, inputs, transform_params, inverse=False, with_logabsdet=True):
         nb = self.num_bins
         norm = float(np.sqrt(self.transform_net.hidden_features))
         widths = transform_params[..., :nb] / norm
@@ -95,8 +112,10 @@ class MaskFreeRQSplineCoupling(PiecewiseRationalQuadraticCouplingTransform):
             min_bin_width=DEFAULT_MIN_BIN_WIDTH,
             min_bin_height=DEFAULT_MIN_BIN_HEIGHT,
             min_derivative=DEFAULT_MIN_DERIVATIVE,
+            with_logabsdet=with_logabsdet,
         )
-        return torch.where(inside, out, inputs), torch.where(inside, logabsdet, 0.0)
+        out = torch.where(inside, out, inputs)
+        return out, None if logabsdet is None else torch.where(inside, logabsdet, 0.0)
 
 
 class FlowGammaModel(NormalizedGammaModel):
@@ -115,8 +134,9 @@ class FlowGammaModel(NormalizedGammaModel):
 
     Paper defaults (Janner et al. 2020, Appendix C): 6 couplings, 16 bins on [-10, 10],
     conditioners with 3 hidden layers of 256. Sampling is one pass (coupling, not
-    autoregressive) and reparameterised. A 1-D observation is supported: each layer then
-    transforms its single feature conditioned on the context only.
+    autoregressive), reparameterised, and skips the log-determinant it does not use. A 1-D
+    observation is supported: each layer then transforms its single feature conditioned on
+    the context only.
 
     Args:
         observation_dim: observation size D.
@@ -188,7 +208,9 @@ class FlowGammaModel(NormalizedGammaModel):
         noise = torch.randn(
             num_samples * n, self.observation_dim, device=context.device, dtype=context.dtype
         )
-        u, _ = self.transform.inverse(noise, context=context)
+        u = noise  # the inverse of the coupling stack, last layer first, as nflows runs it
+        for layer in reversed(self.transform._transforms):
+            u = layer.inverse_outputs(u, context)
         u = u.reshape(num_samples, n, self.observation_dim)
         return self.param.decode(u, observation)
 
