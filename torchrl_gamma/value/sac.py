@@ -10,6 +10,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, set_composite_lp_aggregate
+from torch.func import functional_call
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules.distributions.utils import rsample_and_log_prob
 
@@ -40,18 +41,52 @@ def sac_alpha(loss) -> torch.Tensor:
     return log_alpha.exp()
 
 
+def _leading_copies(tensordict: TensorDictBase, keys) -> int:
+    """n when every entry ``keys`` of ``tensordict`` is one tensor expanded n > 1 times along
+    the leading dim (stride 0, as the γ-MVE estimator's M copies of s'), else 0."""
+    if tensordict.batch_dims < 2 or tensordict.batch_size[0] < 2:
+        return 0
+    values = [tensordict.get(k, None) for k in keys]
+    if any(v is None or v.stride(0) != 0 for v in values):
+        return 0
+    return tensordict.batch_size[0]
+
+
 def _sample_with_log_prob(loss, tensordict: TensorDictBase):
+    """a ~ π(s) (rsample) and log π(a|s) with the loss's actor. An input that is n copies of
+    one batch (:func:`_leading_copies`) runs the actor network once and draws the n samples
+    with ``sample_shape=(n,)``: the same noise, in the same order, as n rows would draw."""
+    copies = _leading_copies(tensordict, loss.actor_network.in_keys)
     with (
         set_exploration_type(ExplorationType.RANDOM),
         loss.actor_network_params.to_module(loss.actor_network, preserve_module_state=False),
         set_composite_lp_aggregate(True),
     ):
+        if copies:
+            dist = loss.actor_network.get_dist(tensordict[0])
+            return rsample_and_log_prob(dist, (copies,))
         dist = loss.actor_network.get_dist(tensordict)
         return rsample_and_log_prob(dist)
 
 
+def _target_critics(loss, td: TensorDictBase) -> torch.Tensor:
+    """``[K, *B, 1]``: each of the loss's K target critics on ``td`` (its ``state_action_value``)."""
+    params = loss.target_qvalue_network_params.data
+    net, key = loss.qvalue_network, loss.tensor_keys.state_action_value
+    return torch.stack(
+        [
+            functional_call(net, dict(params[i].flatten_keys(".").items()), (td.copy(),)).get(key)
+            for i in range(params.shape[0])
+        ]
+    )
+
+
 class SACPolicy(TensorDictModuleBase):
     """π(·|s) of a SACLoss: writes a sampled ``action`` and its ``log_prob_key``.
+
+    An input that is n copies of one batch along its leading dim (an ``expand``, as the γ-MVE
+    estimator's M rollouts of s') runs the actor network once and draws the n actions from
+    it: the same draws as on n materialised copies, for 1/n of the network's cost.
 
     Args:
         loss: a TorchRL ``SACLoss``.
@@ -84,8 +119,10 @@ class SACSoftValue(TensorDictModuleBase):
     together with its log-probability (``log_prob_key``, as :class:`SACPolicy` writes them) is
     reused instead of drawing a new one: γ-MVE evaluates V and r_π at the same (s_H, a_H),
     which saves an actor pass and cancels the entropy term of ``V - r_π`` exactly. The target
-    critics are evaluated together through the loss's own vmapped critic call (one batched
-    matmul per layer instead of one pass per critic).
+    critics are evaluated one after the other with ``torch.func.functional_call`` (on CPU this
+    beats the loss's vmapped call, whose batched matmuls and broadcast bias adds are slower
+    than one ``addmm`` per critic at the estimator's M × B × (H + 1) rows; equal up to float
+    rounding).
     """
 
     def __init__(
@@ -116,9 +153,7 @@ class SACSoftValue(TensorDictModuleBase):
             action, log_prob = _sample_with_log_prob(loss, tensordict)
         td = tensordict.select(*loss.qvalue_network.in_keys, strict=False).copy()
         td.set(loss.tensor_keys.action, action)
-        # all target critics in one batched call, as SACLoss evaluates them itself
-        q = loss._vmap_qnetworkN0(td, loss.target_qvalue_network_params.data)
-        q = q.get(loss.tensor_keys.state_action_value)  # [K, *B, 1]
+        q = _target_critics(loss, td)  # [K, *B, 1]
         q_min = q.min(0)[0]
         if log_prob.shape != q_min.shape:
             log_prob = log_prob.unsqueeze(-1)
