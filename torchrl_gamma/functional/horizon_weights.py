@@ -68,7 +68,7 @@ def inverse_variance_weights(variances: torch.Tensor, dim: int = 0) -> torch.Ten
         >>> inverse_variance_weights(torch.tensor([0.0, 3.0]))
         tensor([1., 0.])
     """
-    if (variances < 0).any() or not torch.isfinite(variances).all():
+    if not bool((torch.isfinite(variances) & (variances >= 0)).all()):  # one host sync
         raise ValueError("variances must be finite and non-negative")
     exact = variances == 0
     inv = 1.0 / variances.masked_fill(exact, 1.0)
