@@ -1,13 +1,9 @@
-"""The learning-curve statistics of benchmarks/control.py."""
-
-import sys
-from pathlib import Path
+"""The learning-curve statistics of the control benchmark (benchmarks.common.stats)."""
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from _stats import (  # noqa: E402
+from benchmarks.common.stats import (
     area_under_curve,
     bootstrap_ci,
     iqm_ci,
@@ -82,15 +78,28 @@ def test_probability_of_improvement():
 
 
 def test_logged_scalars_collects_each_seeds_csv_log(tmp_path):
-    import control
+    from benchmarks.control.analysis import logged_scalars
 
     for seed, weights in ((0, (0.9, 0.8)), (1, (0.7, 0.6))):
         logs = tmp_path / "runs" / "pendulum" / "gmve_steve" / f"seed{seed}" / "logs" / "x"
         (logs / "gmve").mkdir(parents=True)
         (logs / "gmve" / "weight_h0.csv").write_text(f"100,{weights[0]}\n200,{weights[1]}\n")
         (logs / "gmve" / "weight_h1.csv").write_text(f"100,{1 - weights[0]}\n")
-    rows = control.logged_scalars(tmp_path, ["pendulum"], [0, 1], "gmve_steve")
+    rows = logged_scalars(tmp_path, ["pendulum"], [0, 1], "gmve_steve")
     got = {(r["seed"], r["frames"], r["metric"]): r["value"] for r in rows}
     assert got[(1, 200, "weight_h0")] == 0.6 and got[(0, 100, "weight_h1")] == pytest.approx(0.1)
     assert len(rows) == 6
     assert (tmp_path / "steve_weights.csv").is_file() and (tmp_path / "steve_weights.png").is_file()
+
+
+def test_the_benchmarks_doctests_pass():
+    """The examples in the benchmarks' docstrings (outside the package's doctest paths)."""
+    import doctest
+    import importlib
+
+    names = ["common.stats", "common.protocols", "common.meta", "common.recipe_config"]
+    names += ["control.methods", "control.runs", "prediction.convergence"]
+    for name in names:
+        module = importlib.import_module(f"benchmarks.{name}")
+        failed, tried = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+        assert tried > 0 and failed == 0, name

@@ -1,42 +1,51 @@
 """Each benchmark script runs end to end in its tiny smoke mode and prints its table."""
 
 import csv
+import importlib
 import json
 import re
-import runpy
 import shutil
-import sys
-from pathlib import Path
 
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+from benchmarks.control import compare
+from benchmarks.control.correction import main as correction
+from benchmarks.prediction.quality import main as prediction
+
+
+def check_meta(out, module, protocol, **config):
+    """``out/meta.json`` names the command, a commit, the protocol and the resolved config."""
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["command"].startswith(f"python -m {module}")
+    assert re.fullmatch(r"[0-9a-f]{40}|unknown", meta["commit"])
+    assert meta["protocol"] == protocol
+    for key, value in config.items():
+        assert meta["config"][key] == value, key
+    return meta
 
 
 @pytest.mark.parametrize(
-    "script,expect",
+    "module,expect",
     [
-        ("generators.py", "ratio ours/nflows"),
-        ("losses.py", "x SAC time"),
-        ("gmve.py", "x TD(0)"),
-        ("flow_matching.py", "midpoint err"),
+        ("generators", "ratio ours/nflows"),
+        ("losses", "x SAC time"),
+        ("gmve", "x TD(0)"),
+        ("flow_matching", "midpoint err"),
     ],
 )
-def test_benchmark_smoke(script, expect, capsys, monkeypatch):
-    monkeypatch.setattr(sys, "argv", [script, "--smoke"])
-    monkeypatch.syspath_prepend(str(BENCH))
-    runpy.run_path(str(BENCH / script), run_name="__main__")
+def test_benchmark_smoke(module, expect, capsys):
+    importlib.import_module(f"benchmarks.speed.{module}").main(["--smoke"])
     out = capsys.readouterr().out
     assert expect in out
 
 
-def test_recipe_speed_smoke_writes_every_table(tmp_path, monkeypatch, capsys):
+def test_recipe_speed_smoke_writes_every_table(tmp_path, capsys):
     """Both recipes' rounds, the phase breakdown, the estimator and flow tables, as CSVs."""
-    argv = ["recipe_speed.py", "--smoke", "--no-compile", "--rounds", "1", "--out", str(tmp_path)]
-    monkeypatch.setattr(sys, "argv", argv)
-    monkeypatch.syspath_prepend(str(BENCH))
-    runpy.run_path(str(BENCH / "recipe_speed.py"), run_name="__main__")
+    from benchmarks.speed import recipe
+
+    recipe.main(["--smoke", "--no-compile", "--rounds", "1", "--out", str(tmp_path)])
     assert "Milliseconds per frame by phase" in capsys.readouterr().out
+    check_meta(tmp_path, "benchmarks.speed.recipe", None, modes=["eager"])
     tables = {p.stem: p.read_text().splitlines() for p in tmp_path.glob("*.csv")}
     assert sorted(tables) == ["estimator", "flow_bound", "phases", "recipes"]
     assert [r.split(",")[:2] for r in tables["recipes"][1:]] == [
@@ -49,13 +58,15 @@ def test_recipe_speed_smoke_writes_every_table(tmp_path, monkeypatch, capsys):
 
 
 @pytest.mark.slow
-def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypatch, capsys):
+def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, capsys):
     """Two methods x two seeds on 300 frames, through the recipe; then a rerun skips them."""
-    monkeypatch.setattr(sys, "argv", ["control.py", "--smoke", "--out", str(tmp_path)])
-    monkeypatch.syspath_prepend(str(BENCH))
-    runpy.run_path(str(BENCH / "control.py"), run_name="__main__")
+    compare.main(["--smoke", "--out", str(tmp_path)])
     for name in ("curves.csv", "curves.png", "table.csv", "table.md"):
         assert (tmp_path / name).stat().st_size > 0, name
+    meta = check_meta(tmp_path, "benchmarks.control.compare", "smoke", seeds=[0, 1])
+    assert meta["config"]["frames"] == {"pendulum": 300}
+    gmve = meta["config"]["run_overrides"]["pendulum"]["gmve"]  # what the label ran with
+    assert gmve[0] == "config=sac_gmve" and "network.hidden_sizes=[32,32]" in gmve
     rows = (tmp_path / "curves.csv").read_text().splitlines()
     assert rows[0] == "env,method,seed,frames,eval_return,goal"  # today's columns, then new
     assert len(rows) == 1 + 2 * 2 * 3  # 2 methods x 2 seeds x evaluations at 100, 200, 300
@@ -71,34 +82,30 @@ def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypat
         assert row["wall_s_runs"] == "2"
         assert float(row["wall_s"]) == pytest.approx(sum(walls) / 2)
     # the γ-MVE correction of the finished γ-MVE runs, from their checkpoints
-    import gmve_correction
-
     argv = ["--runs", str(tmp_path / "runs"), "--envs", "pendulum", "--seeds", "0,1"]
-    argv += ["--methods", "gmve", "--transitions", "16", "--samples", "4", "--out", str(tmp_path)]
-    gmve_correction.main(argv)
-    rows = list(csv.DictReader(open(tmp_path / "correction.csv")))
+    argv += ["--methods", "gmve", "--transitions", "16", "--samples", "4"]
+    correction([*argv, "--out", str(tmp_path / "correction")])
+    check_meta(tmp_path / "correction", "benchmarks.control.correction", None, samples=4)
+    rows = list(csv.DictReader(open(tmp_path / "correction" / "correction.csv")))
     assert [(r["seed"], r["frames"]) for r in rows] == [("0", "300"), ("1", "300")]
     for r in rows:
         assert 0 <= float(r["negative"]) <= 1 and 0 <= float(r["beta_m4"]) <= 1
         assert float(r["abs_correction"]) >= abs(float(r["correction"])) > 0
         assert float(r["standard_error"]) > 0
     with pytest.raises(SystemExit, match="not a γ-MVE run"):
-        gmve_correction.main([*argv[:6], "--methods", "sac", *argv[8:]])
+        correction([*argv[:6], "--methods", "sac", *argv[8:], "--out", str(tmp_path / "c")])
     summary = tmp_path / "runs" / "pendulum" / "sac" / "seed0" / "summary.json"
     stamp = summary.stat().st_mtime_ns
-    runpy.run_path(str(BENCH / "control.py"), run_name="__main__")  # resumable: nothing to redo
+    compare.main(["--smoke", "--out", str(tmp_path)])  # resumable: nothing to redo
     assert summary.stat().st_mtime_ns == stamp
     # a finished run is never reused under a smaller budget (two protocols in one table)
-    argv = ["control.py", "--smoke", "--frames", "200", "--out", str(tmp_path)]
-    monkeypatch.setattr(sys, "argv", argv)
     with pytest.raises(SystemExit, match=r"finished under other overrides .*total_frames=200"):
-        runpy.run_path(str(BENCH / "control.py"), run_name="__main__")
+        compare.main(["--smoke", "--frames", "200", "--out", str(tmp_path)])
     assert summary.stat().st_mtime_ns == stamp
     # ... and a larger one for one env extends it from its checkpoint, evaluations kept
     before = (summary.parent / "curve.csv").read_text().splitlines()
-    argv = ["control.py", "--smoke", "--methods", "sac", "--seeds", "0"]
-    monkeypatch.setattr(sys, "argv", [*argv, "--frames", "pendulum=400", "--out", str(tmp_path)])
-    runpy.run_path(str(BENCH / "control.py"), run_name="__main__")
+    argv = ["--smoke", "--methods", "sac", "--seeds", "0"]
+    compare.main([*argv, "--frames", "pendulum=400", "--out", str(tmp_path)])
     after = (summary.parent / "curve.csv").read_text().splitlines()
     assert after[: len(before)] == before and after[-1].startswith("400,")
     extended = json.loads(summary.read_text())
@@ -107,33 +114,21 @@ def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, monkeypat
     # and runs again from frame 0 — the same protocol, all of its evaluations new
     shutil.rmtree(tmp_path / "runs" / "pendulum" / "sac" / "seed1" / "checkpoints")
     capsys.readouterr()
-    argv1 = [
-        "control.py",
-        "--smoke",
-        "--methods",
-        "sac",
-        "--seeds",
-        "1",
-        "--frames",
-        "pendulum=400",
-    ]
-    monkeypatch.setattr(sys, "argv", [*argv1, "--out", str(tmp_path)])
-    runpy.run_path(str(BENCH / "control.py"), run_name="__main__")
+    argv1 = ["--smoke", "--methods", "sac", "--seeds", "1", "--frames", "pendulum=400"]
+    compare.main([*argv1, "--out", str(tmp_path)])
     assert "checkpoint is gone" in capsys.readouterr().out
     rerun = json.loads(
         (tmp_path / "runs" / "pendulum" / "sac" / "seed1" / "summary.json").read_text()
     )
     assert (rerun["frames"], rerun["resumed_from_frames"]) == (400, 0)
-    monkeypatch.setattr(sys, "argv", [*argv, "--frames", "cartpole=400", "--out", str(tmp_path)])
     with pytest.raises(SystemExit, match="env=N pairs with env in"):
-        runpy.run_path(str(BENCH / "control.py"), run_name="__main__")
+        compare.main([*argv, "--frames", "cartpole=400", "--out", str(tmp_path)])
 
 
-def test_control_compares_with_the_baseline_on_the_seeds_both_finished(tmp_path, monkeypatch):
+def test_control_compares_with_the_baseline_on_the_seeds_both_finished(tmp_path):
     """A sweep in progress (SAC seeds 0 and 1, γ-MVE seed 0 only): P(AUC > SAC) and the steps to
     SAC's final return use SAC's seed 0 alone — against both seeds P would be 0.5, not 1."""
-    monkeypatch.syspath_prepend(str(BENCH))
-    import control
+    from benchmarks.control.analysis import analyse
 
     curves = {("sac", 0): [-10.0, -10.0], ("sac", 1): [0.0, 0.0], ("gmve", 0): [-9.0, -5.0]}
     for (method, seed), returns in curves.items():
@@ -143,43 +138,103 @@ def test_control_compares_with_the_baseline_on_the_seeds_both_finished(tmp_path,
         (run / "curve.csv").write_text("frames,eval_return,eval_terminated\n" + rows)
         summary = dict(frames=1000, wall_time_s=1.0, resumed_from_frames=0)
         (run / "summary.json").write_text(json.dumps(summary))
-    table = {
-        r["method"]: r for r in control.analyse(tmp_path, ["pendulum"], ["sac", "gmve"], [0, 1])
-    }
+    table = {r["method"]: r for r in analyse(tmp_path, ["pendulum"], ["sac", "gmve"], [0, 1])}
     assert table["gmve"]["compared_seeds"] == 1 and table["sac"]["compared_seeds"] == 0
     assert table["gmve"]["p_improve"] == 1.0
     # SAC's seed-0 final return (-10) is reached at 500 steps by γ-MVE (-9), by SAC at 500
     assert table["gmve"]["steps_to_base_final"] == 500 and table["gmve"]["frac_base_steps"] == 1.0
 
 
-def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path, monkeypatch):
-    """--evidence: 10,000 steps, the recipe's own γ-model schedule, Reacher's learned reward."""
-    monkeypatch.syspath_prepend(str(BENCH))
-    import control
+def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path):
+    """The default protocol, evidence: 10,000 steps, the recipe's own γ-model schedule,
+    Reacher's learned reward; the short protocol halves the schedule on the 4,000-step envs."""
+    from benchmarks.control.runs import plan_run
 
-    _, short = control.run_overrides("reacher", "gmve", 0, 4000, tmp_path, smoke=False)
-    _, ev = control.run_overrides("reacher", "gmve", 0, 10_000, tmp_path, False, evidence=True)
-    assert "gmve.warmup_updates=1000" in short and "gmve.reward=learned" in short
-    assert [o for o in ev if o not in control.COMMON] == [
+    evidence, short = compare.load("evidence"), compare.load("short")
+    assert compare.protocol_of([])["name"] == "evidence" == compare.DEFAULT_PROTOCOL
+    assert compare.protocol_of(["--evidence"]) == evidence
+    assert compare.budgets_of(evidence, ["pendulum", "reacher"], None) == {
+        "pendulum": 10_000,
+        "reacher": 10_000,
+    }
+    assert compare.budgets_of(short, ["pendulum", "acrobot"], "acrobot=20000") == {
+        "pendulum": 6000,
+        "acrobot": 20_000,
+    }
+    ev = plan_run(evidence, "reacher", "gmve", 0, 10_000, tmp_path)
+    assert (ev.config, ev.frames) == ("sac_gmve", 10_000)
+    assert [o for o in ev.overrides if o not in evidence["overrides"]] == [
         "gmve.reward=learned",
         "env=reacher",
         "seed=0",
         "collector.total_frames=10000",
         f"run_dir={tmp_path}",
     ]
-    _, sac = control.run_overrides("acrobot", "sac", 1, 10_000, tmp_path, False, evidence=True)
-    assert not any("gamma_model" in o or "warmup" in o for o in sac)
-    assert control.EVIDENCE_FRAMES == 10_000
+    halved = plan_run(short, "reacher", "gmve_paper", 0, 4000, tmp_path).overrides
+    assert "gmve.warmup_updates=1000" in halved and "gmve.reward=learned" in halved
+    assert "gmve.num_samples=1" in halved  # the paper's setting: one sample per target
+    sac = plan_run(evidence, "acrobot", "sac", 1, 10_000, tmp_path)
+    assert sac.config == "sac"
+    assert not any("gamma_model" in o or "warmup" in o for o in sac.overrides)
+    # the extensions are the evidence protocol on one env with a longer budget
+    for name, env, frames in [("evidence_mc30k", "mountaincar", 30_000),
+                              ("evidence_acrobot20k", "acrobot", 20_000)]:  # fmt: skip
+        longer = compare.load(name)
+        assert longer["envs"] == [env] and longer["frames"] == frames
+        assert {k: v for k, v in longer.items() if k not in ("envs", "frames", "name",
+                "description")} == {k: v for k, v in evidence.items() if k not in ("envs",
+                "frames", "name", "description")}  # fmt: skip
+
+
+def test_protocols_name_the_fix_when_they_are_wrong(tmp_path):
+    from benchmarks.common.protocols import load_protocol
+
+    with pytest.raises(
+        SystemExit, match=r"unknown protocol 'evidense': choose from \[.*'evidence'"
+    ):
+        compare.protocol_of(["--protocol", "evidense"])
+    with pytest.raises(SystemExit, match="name one protocol"):
+        compare.protocol_of(["--protocol", "short", "--smoke"])
+    (tmp_path / "typo.yaml").write_text("seed: [0]\n")
+    with pytest.raises(SystemExit, match=r"typo.yaml: unknown keys \['seed'\]"):
+        load_protocol(tmp_path, "typo", ["seeds"])
+
+
+def test_every_prediction_protocol_and_variant_resolves():
+    """Each protocol parses into options; each variant sets training options of a family."""
+    from benchmarks.prediction import quality
+    from benchmarks.prediction.cells import model_options
+    from benchmarks.prediction.models import MODELS, VARIANT_OPTIONS, VARIANTS
+
+    for label, options in VARIANTS.items():
+        assert set(options) <= set(VARIANT_OPTIONS) and options["model"] in MODELS, label
+    default = quality.parser_for(quality.protocol_of([])).parse_args([])
+    assert (default.protocol, default.gammas, default.steps, default.starts) == (
+        "converged", "0.99", 10_000, 32,
+    )  # fmt: skip
+    assert default.converge and default.floor and default.models == "flow_mle,fm_td2@w256x3m2"
+    field = model_options(default, "fm_td2@w256x3m2")
+    assert (field.family, field.fm_hidden, field.fm_steps, field.steps) == (
+        "fm_td2", "256,256,256", 2, 10_000,
+    )  # fmt: skip
+    long = quality.parser_for(quality.protocol_of(["--protocol", "converged_long"]))
+    long = model_options(long.parse_args([]), "fm_td2@w256x3m2s20k")
+    assert (long.envs, long.steps, long.curriculum_steps, long.floor) == (
+        "pendulum", 20_000, 2500, False,
+    )  # fmt: skip
+    across = quality.parser_for(quality.protocol_of(["--protocol", "across_gamma"]))
+    across = across.parse_args(["--steps", "3000"])  # a flag overrides the protocol
+    assert (across.gammas, across.steps, across.starts, across.converge) == (
+        "0.5,0.9,0.95,0.99", 3000, 8, False,
+    )  # fmt: skip
 
 
 @pytest.mark.slow
-def test_collector_speed_smoke_times_the_ray_collector_beside_the_local_one(
-    tmp_path, capsys, monkeypatch
-):
-    monkeypatch.syspath_prepend(str(BENCH))
-    import collector_speed
+def test_collector_speed_smoke_times_the_ray_collector_beside_the_local_one(tmp_path):
+    from benchmarks.infra import collector_speed
 
     collector_speed.main(["--smoke", "--out", str(tmp_path)])
+    check_meta(tmp_path, "benchmarks.infra.collector_speed", None, frames=60)
     rows = (tmp_path / "collector_speed.csv").read_text().splitlines()
     assert rows[0].startswith("env,collector,frames_per_s,ratio_to_first,startup_s")
     assert [r.split(",")[1] for r in rows[1:]] == ["local x1", "ray x1"]
@@ -187,11 +242,12 @@ def test_collector_speed_smoke_times_the_ray_collector_beside_the_local_one(
 
 
 @pytest.mark.slow
-def test_sweep_overhead_smoke_runs_both_runners(tmp_path, capsys, monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCH))
-    import sweep_overhead
+def test_sweep_overhead_smoke_runs_both_runners(tmp_path, capsys):
+    from benchmarks.infra import sweep_overhead
 
     sweep_overhead.main(["--smoke", "--out", str(tmp_path)])
+    meta = check_meta(tmp_path, "benchmarks.infra.sweep_overhead", None, runs=1, frames=200)
+    assert meta["config"]["protocol"] == "smoke"  # the control protocol its runs follow
     header, row = (tmp_path / "sweep_overhead.csv").read_text().splitlines()
     values = dict(zip(header.split(","), row.split(","), strict=True))
     assert float(values["pool_s"]) > 0 and float(values["ray_s"]) > 0
@@ -199,7 +255,7 @@ def test_sweep_overhead_smoke_runs_both_runners(tmp_path, capsys, monkeypatch):
 
 
 @pytest.mark.slow
-def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
+def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path):
     """Tiny run: trains a policy, ground truth, two γ-model families, plus any saved
     GammaModelModule given by --load; writes per-start and summary CSVs and the figures."""
     import csv
@@ -209,12 +265,13 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     from torchrl_gamma import GaussianGammaModel
 
     torch.save(GaussianGammaModel(3, 1, hidden_sizes=(8,)), tmp_path / "gauss.pt")
-    argv = ["prediction.py", "--smoke", "--out", str(tmp_path / "out")]
+    argv = ["--smoke", "--out", str(tmp_path / "out")]
     load = ["--load", f"gauss={tmp_path / 'gauss.pt'}", "--floor"]
-    monkeypatch.setattr(sys, "argv", [*argv, *load])
-    monkeypatch.syspath_prepend(str(BENCH))
-    runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
+    prediction([*argv, *load])
     out = tmp_path / "out"
+    meta = check_meta(out, "benchmarks.prediction.quality", "smoke", steps=10, floor=True)
+    assert meta["config"]["model_config"]["gan"]["objective"] == "gan"
+    assert meta["config"]["model_config"]["gauss"] == {"loaded": str(tmp_path / "gauss.pt")}
     for name in ("samples_pendulum.png", "value_map_pendulum.png", "metrics_vs_gamma.png"):
         assert (out / name).stat().st_size > 0, name
     summary = list(csv.DictReader(open(out / "summary.csv")))
@@ -236,12 +293,11 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     # ... trained to convergence with the new options, and saved
     converge = ["--converge", "--save-models", "--tau-end", "0.01", "--curriculum-steps", "2"]
     fm = ["--fm-steps", "2", "--fm-method", "euler", "--fm-frequencies", "0", "--tag", "@e2"]
-    monkeypatch.setattr(
-        sys,
-        "argv",
-        [*argv, "--models", "fm_td2", *converge, *fm, "--merge", str(tmp_path / "first.csv")],
+    prediction(
+        [*argv, "--models", "fm_td2", *converge, *fm, "--merge", str(tmp_path / "first.csv")]
     )
-    runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
+    meta = json.loads((out / "meta.json").read_text())  # the second command, the first kept
+    assert "--merge" in meta["command"] and "--load" in meta["earlier"][0]["command"]
     summary = list(csv.DictReader(open(out / "summary.csv")))
     assert {r["model"] for r in summary} == {"flow_mle", "gan", "gauss", "monte_carlo", "fm_td2@e2"}
     curve = list(csv.DictReader(open(out / "curves.csv")))
@@ -272,17 +328,9 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
 
     fm = write("fm.csv", lambda r: r["model"] == "fm_td2@e2" and r["gamma"] == "0.9")
     merged_out = tmp_path / "merged"
-    only = [
-        "prediction.py",
-        "--models",
-        "",
-        "--out",
-        str(merged_out),
-        "--merge",
-        str(tmp_path / "first.csv"),
-    ]
-    monkeypatch.setattr(sys, "argv", [*only, "--merge", fm])
-    runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
+    only = ["--protocol", "smoke", "--models", "", "--out", str(merged_out)]
+    only += ["--merge", str(tmp_path / "first.csv")]
+    prediction([*only, "--merge", fm])
     summary = list(csv.DictReader(open(merged_out / "summary.csv")))
     assert {(r["gamma"], r["model"]) for r in summary} == {
         *((g, m) for g in ("0.5", "0.9") for m in ("flow_mle", "gan", "gauss", "monte_carlo")),
@@ -292,25 +340,21 @@ def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, monkeypatch):
     assert not (merged_out / "curves.csv").exists()  # neither merged file has curves beside it
     # a merged run keeps the validation curves of the run it merges (curves.csv beside it)
     curves_out = tmp_path / "merged_curves"
-    argv_curves = ["prediction.py", "--models", "", "--out", str(curves_out)]
-    monkeypatch.setattr(sys, "argv", [*argv_curves, "--merge", str(out / "metrics.csv")])
-    runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
+    argv_curves = ["--models", "", "--no-floor", "--out", str(curves_out)]
+    prediction([*argv_curves, "--merge", str(out / "metrics.csv")])
     merged_curve = list(csv.DictReader(open(curves_out / "curves.csv")))
     assert [(r["model"], *map(float, (r["gamma"], r["step"], r["emd"]))) for r in merged_curve] == [
         (r["model"], *map(float, (r["gamma"], r["step"], r["emd"]))) for r in curve
     ]
     assert (curves_out / "convergence.png").stat().st_size > 0
     bad = write("bad.csv", lambda r: r["model"] == "fm_td2@e2", value_mc="12345.0")
-    monkeypatch.setattr(sys, "argv", [*only, "--merge", bad])
     with pytest.raises(SystemExit, match="cannot compare"):
-        runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
-    monkeypatch.setattr(sys, "argv", [*only, "--tag", "../x"])  # it becomes part of file names
+        prediction([*only, "--merge", bad])
     with pytest.raises(SystemExit, match="--tag '../x': use letters"):
-        runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
+        prediction([*only, "--tag", "../x"])  # it becomes part of file names
     half = write("half.csv", lambda r: r["model"] == "gan" and r["gamma"] == "0.5")
-    monkeypatch.setattr(sys, "argv", [*only[:-1], half, "--merge", fm])
     with pytest.raises(SystemExit, match="no \\(env, γ, start\\) in common"):
-        runpy.run_path(str(BENCH / "prediction.py"), run_name="__main__")
+        prediction([*only[:-1], half, "--merge", fm])
 
 
 def _saved_model_drives_gamma_mve(model):
@@ -352,11 +396,10 @@ def _saved_model_drives_gamma_mve(model):
     assert y.shape == (6, 1) and torch.isfinite(y).all()
 
 
-def test_prediction_cost_smoke_and_estimated_time_ratio(tmp_path, monkeypatch, capsys):
+def test_prediction_cost_smoke_and_estimated_time_ratio(tmp_path, capsys):
     """Per-update costs of the flow and the flow-matching variants, interleaved; with a
     summary, each timed model's estimated time ratio = per-update ratio × stop-update ratio."""
-    monkeypatch.syspath_prepend(str(BENCH))
-    import prediction_cost
+    from benchmarks.prediction import cost as prediction_cost
 
     summary = tmp_path / "summary.csv"
     summary.write_text(
@@ -366,6 +409,7 @@ def test_prediction_cost_smoke_and_estimated_time_ratio(tmp_path, monkeypatch, c
         "pendulum,0.99,gan,7000.0\n"  # not timed here: no row
     )
     prediction_cost.main(["--smoke", "--summary", str(summary), "--out", str(tmp_path)])
+    check_meta(tmp_path, "benchmarks.prediction.cost", None, smoke=True)
     costs = list(csv.DictReader(open(tmp_path / "cost.csv")))
     assert [r["model"] for r in costs] == ["flow_mle", "fm_td2@w16x1", "fm_td2@w16x1m4"]
     assert float(costs[0]["per_update_vs_flow"]) == 1.0
@@ -385,10 +429,10 @@ def test_prediction_cost_smoke_and_estimated_time_ratio(tmp_path, monkeypatch, c
 
 
 def _effective_gamma_of_the_smoke_run(out, horizon_out, per_start):
-    """prediction_horizon.py on the smoke run's metrics: one row per model with γ_eff on the
+    """benchmarks.prediction.horizon on the smoke run's metrics: one row per model with γ_eff on the
     grid and r̄ = (1 − γ) V of the Monte-Carlo values it checked against the metrics'; other
     starts (another seed) are refused."""
-    import prediction_horizon
+    from benchmarks.prediction import horizon as prediction_horizon
 
     argv = [
         "--metrics", str(out / "metrics.csv"), "--envs", "pendulum", "--gamma", "0.9",
@@ -398,6 +442,7 @@ def _effective_gamma_of_the_smoke_run(out, horizon_out, per_start):
     ]  # fmt: skip
     prediction_horizon.main(argv)
     rows = list(csv.DictReader(open(horizon_out / "horizon.csv")))
+    check_meta(horizon_out, "benchmarks.prediction.horizon", None, gamma=0.9)
     assert [r["model"] for r in rows] == ["flow_mle", "gan", "gauss", "monte_carlo"]
     assert all(r["gamma_eff"] in ("0.5", "0.9") for r in rows)
     mc = [float(r["value_mc"]) * 0.1 for r in per_start if r["gamma"] == "0.9"]
@@ -408,23 +453,21 @@ def _effective_gamma_of_the_smoke_run(out, horizon_out, per_start):
         prediction_horizon.main([*argv, "--grid", "0.5"])
 
 
-def test_control_run_finished_meanwhile_by_another_sweep_is_kept_as_it_is(tmp_path, monkeypatch):
+def test_control_run_finished_meanwhile_by_another_sweep_is_kept_as_it_is(tmp_path):
     """Two sweeps on one --out plan their runs at start; when one reaches a run the other has
     finished since, it returns that run's summary instead of resuming it from its last frame
     (which would rewrite its summary.json). A finished run under other overrides still fails."""
-    monkeypatch.syspath_prepend(str(BENCH))
-    import control
+    from benchmarks.control.runs import plan_run, run_one
 
     run = tmp_path / "runs" / "acrobot" / "sac" / "seed0"
     run.mkdir(parents=True)
-    _, planned = control.run_overrides("acrobot", "sac", 0, 2000, run, False, evidence=True)
+    planned = plan_run(compare.load("evidence"), "acrobot", "sac", 0, 2000, run)
     summary = dict(frames=2000, final_eval_return=-41.0, wall_time_s=966.0, resumed_from_frames=0)
-    summary.update(env="acrobot", method="sac", seed=0, overrides=planned)
+    summary.update(env="acrobot", method="sac", seed=0, overrides=list(planned.overrides))
     (run / "summary.json").write_text(json.dumps(summary))
     before = (run / "summary.json").read_text()
-    got = control.run_one("acrobot", "sac", 0, 2000, str(run), False, evidence=True)
-    assert got == {**summary, "reused": True}
+    assert run_one(planned) == {**summary, "reused": True}
     assert (run / "summary.json").read_text() == before
     assert sorted(p.name for p in run.iterdir()) == [".lock", "summary.json"]  # nothing trained
     with pytest.raises(SystemExit, match="other overrides"):  # a smaller budget: not this run
-        control.run_one("acrobot", "sac", 0, 1000, str(run), False, evidence=True)
+        run_one(plan_run(compare.load("evidence"), "acrobot", "sac", 0, 1000, run))

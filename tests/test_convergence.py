@@ -2,15 +2,12 @@
 schedule, best-state restore, training time without evaluation time."""
 
 import math
-import sys
 import time
-from pathlib import Path
 
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from _convergence import Plateau, polyak_rate, train_to_convergence  # noqa: E402
+from benchmarks.prediction.convergence import Plateau, polyak_rate, train_to_convergence
 
 torch.set_num_threads(1)
 

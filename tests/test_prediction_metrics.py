@@ -2,18 +2,14 @@
 scored as a model), spread and value bias, the detail table, and merging runs."""
 
 import re
-import sys
-from pathlib import Path
 
 import pytest
 import torch
+from tensordict.nn import TensorDictModule
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from _prediction_metrics import convergence_markdown, evaluate_gamma_model  # noqa: E402
-from _prediction_truth import FLOOR_MODEL, EmpiricalOccupancy  # noqa: E402
-from tensordict.nn import TensorDictModule  # noqa: E402
-
-from torchrl_gamma import AnalyticReward  # noqa: E402
+from benchmarks.prediction.metrics import convergence_markdown, evaluate_gamma_model
+from benchmarks.prediction.truth import FLOOR_MODEL, EmpiricalOccupancy
+from torchrl_gamma import AnalyticReward
 
 torch.set_num_threads(1)
 
@@ -85,7 +81,7 @@ def test_spread_and_value_bias_show_an_over_dispersed_model():
     """Samples spread twice as far about the truth's mean have 4× its total variance, and
     under the concave reward −‖x‖² their values are biased low (by 3 tr Cov / (1 − γ)); the
     independent exact set has spread ≈ 1 and no such bias."""
-    from _prediction_metrics import summarise
+    from benchmarks.prediction.metrics import summarise
 
     obs, act, actor, reward = _inputs(k=4, n=512)
     g = torch.Generator().manual_seed(2)
@@ -116,8 +112,8 @@ def test_merge_keeps_one_model_name_across_envs_and_this_runs_cells(tmp_path):
     """A model name merged from several runs joins in every (env, γ) cell it was run in (one
     run per env, as a later run merged them); a cell this run already has keeps
     this run's rows."""
-    from _csvio import write_csv
-    from _prediction_metrics import merge_rows
+    from benchmarks.common.csvio import write_csv
+    from benchmarks.prediction.metrics import merge_rows
 
     def rows(env, model, value_model, starts=2):
         return [
@@ -144,8 +140,8 @@ def test_merge_curves_joins_the_curves_of_the_cells_that_joined(tmp_path):
     """The validation curves beside a merged metrics.csv join for exactly the cells that
     joined: not a cell this run already has (its own curve stays, once), not a cell the rows
     did not take; a run without curves.csv adds nothing."""
-    from _csvio import write_csv
-    from _prediction_metrics import merge_curves
+    from benchmarks.common.csvio import write_csv
+    from benchmarks.prediction.metrics import merge_curves
 
     def points(env, model, emd):
         return [
@@ -174,7 +170,8 @@ def test_merge_curves_joins_the_curves_of_the_cells_that_joined(tmp_path):
 
 def test_effective_gamma_is_the_grid_point_whose_mean_rewards_match():
     import numpy as np
-    from prediction_horizon import effective_gamma
+
+    from benchmarks.prediction.horizon import effective_gamma
 
     mc = {0.9: np.array([-3.0, -2.0]), 0.97: np.array([-2.0, -1.5]), 0.99: np.array([-1.0, -1.0])}
     g, mse = effective_gamma(np.array([-2.1, -1.4]), mc)
@@ -183,7 +180,7 @@ def test_effective_gamma_is_the_grid_point_whose_mean_rewards_match():
 
 
 def test_a_tagged_run_is_timed_as_the_variant_it_extends():
-    from prediction_cost import timed_as
+    from benchmarks.prediction.cost import timed_as
 
     timed = ["flow_mle", "fm_td2", "fm_td2@w256x3", "fm_td2@w256x3m2", "fm_td2@w256x3m4"]
     assert timed_as("fm_td2@w256x3m2", timed) == "fm_td2@w256x3m2"

@@ -116,8 +116,7 @@ def test_a_task_that_exits_reaches_the_driver_with_its_message():
     worker, be retried and surface as a bare WorkerCrashedError; the runner raises it as an
     error with the message instead, without retrying."""
     pytest.importorskip("ray")
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from _runner import run_tasks
+    from benchmarks.common.runner import run_tasks
 
     with pytest.raises(Exception, match="other overrides: stop") as err:
         list(run_tasks(sys.exit, [("other overrides: stop",)], workers=1))
@@ -135,7 +134,8 @@ def test_control_sweep_on_ray_resumes_killed_runs(tmp_path):
     out = tmp_path / "sweep"
     cmd = [
         sys.executable,
-        str(ROOT / "benchmarks" / "control.py"),
+        "-m",
+        "benchmarks.control.compare",
         "--smoke",
         "--methods=sac",
         "--seeds=0,1",
@@ -145,7 +145,9 @@ def test_control_sweep_on_ray_resumes_killed_runs(tmp_path):
     ]
     runs = [out / "runs" / "pendulum" / "sac" / f"seed{s}" for s in (0, 1)]
     env = dict(os.environ, TQDM_DISABLE="1")
-    driver = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    driver = subprocess.Popen(
+        cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.time() + 180
     while time.time() < deadline and not all(_checkpoint_frames(r) >= 200 for r in runs):
         assert driver.poll() is None, "the sweep ended before it could be interrupted"
@@ -167,7 +169,7 @@ def test_control_sweep_on_ray_resumes_killed_runs(tmp_path):
     assert not any((r / "summary.json").exists() for r in runs)
     time.sleep(0.5)
     assert {r: _checkpoint_frames(r) for r in runs} == interrupted  # nothing writes any more
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    done = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     for run in runs:
         summary = json.loads((run / "summary.json").read_text())

@@ -1,8 +1,8 @@
 """The benchmarks' job runner: every job a Ray task, on this machine or on a cluster.
 
-``benchmarks/control.py`` (one recipe run per task) and ``benchmarks/prediction.py`` (one
-γ-model at one (env, γ) per task, after one task per (env, γ) that simulates its ground truth
-into the cache) both run their jobs through :func:`run_tasks`:
+``benchmarks.control.compare`` (one recipe run per task) and ``benchmarks.prediction.quality``
+(one γ-model at one (env, γ) per task, after one task per (env, γ) that simulates its ground
+truth into the cache) both run their jobs through :func:`run_tasks`:
 
 * by default on a local Ray instance of ``workers`` CPUs that the script starts and stops;
 * with ``address`` (``"auto"`` or ``"head-ip:6379"``), on an existing cluster, as many tasks
@@ -22,16 +22,12 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
-from pathlib import Path
 
-BENCH = Path(__file__).resolve().parent
-ROOT = BENCH.parent
-sys.path.insert(0, str(ROOT))  # the recipes (recipes/) as a package
-from torchrl_gamma.recipes.ray_runtime import import_ray, ray_init_kwargs  # noqa: E402
+from benchmarks import ROOT
+from torchrl_gamma.recipes.ray_runtime import import_ray, ray_init_kwargs
 
 __all__ = ["add_runner_arguments", "ray_session", "run_tasks"]
 
@@ -52,9 +48,10 @@ def add_runner_arguments(parser, workers: int = 2) -> None:
 
 
 def _task_environment() -> dict:
-    """What a task process needs, on any node: the benchmarks and recipes importable (paths of
-    this checkout, the same on every node), one thread per task, no progress bars."""
-    path = [str(BENCH), str(ROOT)]
+    """What a task process needs, on any node: the checkout's root on the path, so that
+    ``benchmarks`` and ``recipes`` import as packages (the same path on every node), one thread
+    per task, no progress bars."""
+    path = [str(ROOT)]
     if os.environ.get("PYTHONPATH"):
         path.append(os.environ["PYTHONPATH"])
     return {

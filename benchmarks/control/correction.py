@@ -1,9 +1,9 @@
 """What the γ-MVE expansion changes in the target, at the end of training, per env and seed.
 
-For each finished run of ``benchmarks/control.py`` (its run directory, with the checkpoint the
-recipe wrote), the recipe's parts are rebuilt and restored, ``--transitions`` transitions are
-drawn from the run's own replay buffer, and with ``--samples`` γ-model rollouts per next state
-the estimator's candidates are computed: V̂_0 (TD(0), V(s') averaged over the rollouts' next
+For each finished run of :mod:`benchmarks.control.compare` (its run directory, with the
+checkpoint the recipe wrote), the recipe's parts are rebuilt and restored, ``--transitions``
+transitions are drawn from the run's own replay buffer, and with ``--samples`` γ-model
+rollouts per next state the estimator's candidates are computed: V̂_0 (TD(0), V(s') averaged over the rollouts' next
 actions) and V̂_H (the γ-MVE expansion). Per transition, the correction
 
     d̄ = V̂_H - V̂_0,    its standard error s_d / √M,    β = max(0, 1 - (s_d² / M) / d̄²)
@@ -13,27 +13,25 @@ actions) and V̂_H (the γ-MVE expansion). Per transition, the correction
 the critic's mean V̂_0, the mean correction, the fraction of transitions where it is negative,
 its mean absolute size, the mean standard error, and the mean β at M and at 4.
 
-    python benchmarks/gmve_correction.py --runs results/control_13/runs --methods gmve_shrink \
-        --out docs/results/archive/control_13/round5
+    python -m benchmarks.control.correction --runs results/control/short/runs \
+        --methods gmve_shrink --out docs/results/archive/control_13/round5
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
-BENCH = Path(__file__).resolve().parent
-ROOT = BENCH.parent
-sys.path.insert(0, str(BENCH))
-from _csvio import write_csv  # noqa: E402
+from benchmarks import ROOT
+from benchmarks.common.csvio import write_csv
+from benchmarks.common.meta import write_meta
+from benchmarks.common.recipe_config import recipe_config
 
 
 def correction_stats(run_dir: Path, transitions: int, samples: int, seed: int = 0) -> dict:
     """The correction's statistics for one finished run (see the module docstring)."""
     import torch
-    from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
     from torchrl.data import LazyTensorStorage, ReplayBuffer
 
@@ -46,8 +44,7 @@ def correction_stats(run_dir: Path, transitions: int, samples: int, seed: int = 
     summary = json.loads((run_dir / "summary.json").read_text())
     overrides = [o for o in summary["overrides"] if o != "resume=true"]
     config = "sac" if summary["method"].startswith("sac") else "sac_gmve"
-    with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
-        cfg = compose(config, overrides=overrides)
+    cfg = recipe_config(config, overrides)
     if cfg.value_target != "gmve" or cfg.gmve.horizon < 1:
         raise SystemExit(f"{run_dir}: not a γ-MVE run (value_target={cfg.value_target})")
     resolved = OmegaConf.to_container(cfg, resolve=True)
@@ -59,13 +56,18 @@ def correction_stats(run_dir: Path, transitions: int, samples: int, seed: int = 
     parts.load_state_dict(state)
     buffer.load_state_dict(state["replay_buffer"])
     est = parts.sac_loss.value_estimator
-    # one rollout per call, ``samples`` calls: each call pairs V̂_0 and V̂_H on the same a'
-    est.horizon, est.num_samples, est.horizon_weighting = cfg.gmve.horizon, 1, "mean"
     torch.manual_seed(seed)
     batch = buffer.sample()
     obs = batch["next", "observation"]
+
+    def candidates():  # one rollout: V̂_0 and V̂_H on the same a' (any weighting reads M = 1)
+        h, weighting = cfg.gmve.horizon, "mean"
+        return est.expand(
+            obs, horizon=h, num_samples=1, horizon_weighting=weighting, all_horizons=True
+        ).candidates
+
     with torch.no_grad():  # [H + 1, M, N]
-        per_sample = torch.stack([est.horizon_candidates(obs)[0] for _ in range(samples)], 1)
+        per_sample = torch.stack([candidates() for _ in range(samples)], 1)
     d = per_sample[-1] - per_sample[0]  # paired per-rollout corrections [M, N]
     mean, sem = d.mean(0), d.std(0) / samples**0.5
     return dict(
@@ -87,7 +89,7 @@ def correction_stats(run_dir: Path, transitions: int, samples: int, seed: int = 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", default=str(ROOT / "results" / "control_13" / "runs"))
+    parser.add_argument("--runs", default=str(ROOT / "results" / "control" / "short" / "runs"))
     parser.add_argument("--envs", default="pendulum,acrobot")
     parser.add_argument("--methods", default="gmve_shrink")
     parser.add_argument("--seeds", default="0,1,2")
@@ -117,6 +119,8 @@ def main(argv=None):
                 )
     out = Path(args.out)
     write_csv(out / "correction.csv", rows)
+    write_meta(out, module="benchmarks.control.correction", argv=argv, protocol=None,
+               config=vars(args))  # fmt: skip
     print(f"wrote {out / 'correction.csv'}")
 
 

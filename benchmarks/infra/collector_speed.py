@@ -13,8 +13,8 @@ every round and the rounds interleaved so drift hits all alike:
 Reported per env and configuration: steady frames/s (after the first batch), its ratio to
 ``local x1``, and the start-up time (construction and first batch: Ray's start included).
 
-    python benchmarks/collector_speed.py --out docs/results/ray     # the README's table
-    python benchmarks/collector_speed.py --smoke
+    python -m benchmarks.infra.collector_speed --out docs/results/ray   # docs/results/speed.md
+    python -m benchmarks.infra.collector_speed --smoke
 """
 
 from __future__ import annotations
@@ -22,13 +22,13 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
-from _csvio import write_csv  # noqa: E402
+from benchmarks import ROOT
+from benchmarks.common.csvio import write_csv
+from benchmarks.common.meta import write_meta
+from benchmarks.common.recipe_config import recipe_config
 
 os.environ.setdefault("RL_WARNINGS", "False")
 
@@ -43,22 +43,16 @@ CONFIGS = {
 def time_collector(env_name: str, overrides: list[str], frames: int, batch: int):
     """(start-up seconds, steady frames/s) of one collector over ``frames`` frames."""
     import torch
-    from hydra import compose, initialize_config_dir
 
     from torchrl_gamma.envs import make_env
     from torchrl_gamma.recipes.builders import build_parts
     from torchrl_gamma.recipes.collectors import make_collector
 
-    with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
-        cfg = compose(
-            "sac",
-            overrides=[
-                f"env={env_name}",
-                f"collector.frames_per_batch={batch}",
-                "collector.init_random_frames=0",
-                *overrides,
-            ],
-        )
+    cfg = recipe_config(
+        "sac",
+        [f"env={env_name}", f"collector.frames_per_batch={batch}", "collector.init_random_frames=0",
+         *overrides],
+    )  # fmt: skip
     env, c = make_env(env_name, seed=0), cfg.collector
     actor = build_parts(cfg, env, torch.device("cpu")).actor  # the SAC recipe's actor
     start = time.perf_counter()
@@ -122,6 +116,9 @@ def main(argv=None):
             )
     out = Path(args.out)
     write_csv(out / "collector_speed.csv", rows)
+    config = dict(vars(args), collectors={name: CONFIGS[name] for name in configs})
+    write_meta(out, module="benchmarks.infra.collector_speed", argv=argv, protocol=None,
+               config=config)  # fmt: skip
     print(
         f"\n| env | collector | frames/s | × {configs[0]} | start-up (s) |\n|---|---|---|---|---|"
     )

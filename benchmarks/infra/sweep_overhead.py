@@ -1,17 +1,19 @@
 """Ray's cost on a sweep: the same control runs through the Ray runner and a process pool.
 
-``benchmarks/control.py`` runs its jobs through ``_runner.run_tasks`` (Ray tasks). Before
-issue 14 it ran them on a ``ProcessPoolExecutor`` of spawned processes; that runner is kept
-here, and only here, as the baseline. Both run exactly the same jobs (``control.run_one``:
-SAC on Pendulum, ``--runs`` seeds, ``--frames`` frames each, ``--workers`` at once) into fresh
+:mod:`benchmarks.control.compare` runs its jobs through
+:func:`benchmarks.common.runner.run_tasks` (Ray tasks); the baseline is a
+``ProcessPoolExecutor`` of spawned processes, the runner the sweep would otherwise need, kept
+here and only here. Both run exactly the same jobs
+(:func:`benchmarks.control.runs.run_one`: SAC on Pendulum under the evidence protocol's
+overrides, ``--runs`` seeds, ``--frames`` frames each, ``--workers`` at once) into fresh
 directories, alternating runner by runner over ``--rounds`` rounds. Reported: sweep wall time
 of each (median over rounds), Ray's overhead as a ratio and in seconds, and the mean time of
 the runs' own training loops under each runner (if those are equal, the overhead is start-up
 and scheduling — Ray's start, task processes' start and imports — which longer runs amortise;
 if not, the runs themselves ran slower beside Ray's processes).
 
-    python benchmarks/sweep_overhead.py --out docs/results/ray   # the README's numbers
-    python benchmarks/sweep_overhead.py --smoke
+    python -m benchmarks.infra.sweep_overhead --out docs/results/ray   # docs/results/speed.md
+    python -m benchmarks.infra.sweep_overhead --smoke
 """
 
 from __future__ import annotations
@@ -21,31 +23,31 @@ import csv
 import multiprocessing
 import os
 import statistics
-import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-BENCH = Path(__file__).resolve().parent
-ROOT = BENCH.parent
-sys.path.insert(0, str(BENCH))
-import control  # noqa: E402
-from _csvio import write_csv  # noqa: E402
-from _runner import run_tasks  # noqa: E402
+from benchmarks import ROOT
+from benchmarks.common.csvio import write_csv
+from benchmarks.common.meta import write_meta
+from benchmarks.common.runner import run_tasks
+from benchmarks.control.compare import load
+from benchmarks.control.runs import plan_run, run_one
 
 
-def pool_sweep(jobs, workers: int) -> list[float]:
-    """The pre-Ray runner of control.py: spawned worker processes, one job each at a time.
-    Returns each run's own training time (``wall_time_s`` of its summary)."""
+def pool_sweep(runs, workers: int) -> list[float]:
+    """Spawned worker processes, one run each at a time. Returns each run's own training time
+    (``wall_time_s`` of its summary)."""
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        futures = [pool.submit(control.run_one, *job) for job in jobs]
+        futures = [pool.submit(run_one, run) for run in runs]
         return [fut.result()["wall_time_s"] for fut in as_completed(futures)]
 
 
-def ray_sweep(jobs, workers: int) -> list[float]:
-    return [s["wall_time_s"] for _, s in run_tasks(control.run_one, jobs, workers=workers)]
+def ray_sweep(runs, workers: int) -> list[float]:
+    jobs = [(run,) for run in runs]
+    return [s["wall_time_s"] for _, s in run_tasks(run_one, jobs, workers=workers)]
 
 
 RUNNERS = {"process pool": pool_sweep, "ray": ray_sweep}
@@ -63,18 +65,19 @@ def main(argv=None):
     if args.smoke:
         args.runs, args.frames, args.rounds = 1, 200, 1
     os.environ["TQDM_DISABLE"] = "1"
+    protocol = load("smoke" if args.smoke else "evidence")
     times = {name: [] for name in RUNNERS}
     run_times = {name: [] for name in RUNNERS}  # the runs' own training loops
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
             for name, sweep in RUNNERS.items():
                 out = Path(tmp) / f"{name.replace(' ', '_')}{r}"
-                jobs = [
-                    ("pendulum", "sac", s, args.frames, str(out / f"seed{s}"), args.smoke)
+                runs = [
+                    plan_run(protocol, "pendulum", "sac", s, args.frames, out / f"seed{s}")
                     for s in range(args.runs)
                 ]
                 start = time.perf_counter()
-                run_times[name] += sweep(jobs, args.workers)
+                run_times[name] += sweep(runs, args.workers)
                 times[name].append(time.perf_counter() - start)
                 print(f"round {r}: {name:12s} {times[name][-1]:7.1f} s", flush=True)
     pool, ray = (statistics.median(times[n]) for n in RUNNERS)
@@ -99,6 +102,9 @@ def main(argv=None):
     rows = list(csv.DictReader(open(path))) if path.exists() else []
     rows.append(row)
     write_csv(path, rows)  # older rows: new columns empty
+    config = dict(vars(args), protocol=protocol["name"], overrides=list(runs[0].overrides[:-4]))
+    write_meta(out, module="benchmarks.infra.sweep_overhead", argv=argv, protocol=None,
+               config=config)  # fmt: skip
     print(
         f"\n{args.runs} runs × {args.frames} frames on {args.workers} workers: process pool "
         f"{pool:.1f} s, Ray {ray:.1f} s, overhead {100 * (ray / pool - 1):+.1f} % "

@@ -1,26 +1,26 @@
 """Milliseconds per γ-model update of the prediction benchmark's models, side by side.
 
-``prediction.py`` reports each model's training seconds, but a model trained beside other work
-is timed under whatever else ran then, so its ``time ÷ flow_mle`` ratio drifts from run to run
-(round 4 of issue 15: the same 256 × 3 flow-matching run took 1.38× the spline flow's seconds
-in one round and 0.87× in another). This script times one update (batch as in
-``_prediction_models.MODELS``, bootstrapped targets at γ = 0.99, Polyak step) of the spline flow
-(``flow_mle``) and of flow-matching fields (``fm_td2``) by width × depth and integration
-(method, steps), interleaved in one run at each environment's observation and action sizes, on
-one thread. With ``--summary`` (a ``prediction.py`` ``summary.csv``) it multiplies each
-model's per-update ratio by its updates to the stop: that run's time ratio with both models
-timed alike (evaluation excluded, as in ``prediction.py``):
+:mod:`benchmarks.prediction.quality` reports each model's training seconds, but a model trained
+beside other work is timed under whatever else ran then, so its ``time ÷ flow_mle`` ratio
+drifts from run to run (the same 256 × 3 flow-matching run measured 1.38× and 0.87× the spline
+flow's seconds in two runs). This script times one update (batch as in
+:data:`~benchmarks.prediction.models.MODELS`, bootstrapped targets at γ = 0.99, Polyak step)
+of the spline flow (``flow_mle``) and of flow-matching fields (``fm_td2``) by width × depth and
+integration (method, steps), interleaved in one run at each environment's observation and
+action sizes, on one thread. With ``--summary`` (a ``summary.csv`` of the quality benchmark)
+it multiplies each model's per-update ratio by its updates to the stop: that run's time ratio
+with both models timed alike (evaluation excluded, as there):
 
     time ÷ flow ≈ (ms per update ÷ the flow's) × (stop updates ÷ the flow's)
 
 The estimate and a contended run can differ a lot: under load the spline flow (many small
-kernels, overhead-bound) slows more than a wide field (a few large matrix products), so
-round 3's 512 × 3 field measured 3.3× the flow's seconds where this estimate gives 5.4×.
+kernels, overhead-bound) slows more than a wide field (a few large matrix products), so a
+512 × 3 field measured 3.3× the flow's seconds beside other work where this estimate gives 5.4×.
 
-    python benchmarks/prediction_cost.py --out docs/results/prediction_15/round4
-    python benchmarks/prediction_cost.py --costs docs/results/prediction_15/round4/cost.csv \
-        --summary results/prediction_15_r4_all/summary.csv   # reuse measured costs
-    python benchmarks/prediction_cost.py --smoke
+    python -m benchmarks.prediction.cost --out results/prediction/cost
+    python -m benchmarks.prediction.cost --costs docs/results/prediction_15/round4/cost.csv \
+        --summary results/prediction/converged/summary.csv   # reuse measured costs
+    python -m benchmarks.prediction.cost --smoke
 """
 
 from __future__ import annotations
@@ -29,7 +29,6 @@ import argparse
 import csv
 import os
 import re
-import sys
 from pathlib import Path
 
 os.environ.setdefault("RL_WARNINGS", "False")
@@ -37,13 +36,11 @@ os.environ.setdefault("RL_WARNINGS", "False")
 import torch  # noqa: E402
 from tensordict.nn import TensorDictModule  # noqa: E402
 
-BENCH = Path(__file__).resolve().parent
-sys.path.insert(0, str(BENCH))
-from _csvio import read_rows, write_csv  # noqa: E402
-from _prediction_models import FM_DEFAULTS, MODELS  # noqa: E402
-from _sac_setup import transitions  # noqa: E402
-from _timing import interleaved_ms  # noqa: E402
-
+from benchmarks.common.csvio import read_rows, write_csv  # noqa: E402
+from benchmarks.common.meta import write_meta  # noqa: E402
+from benchmarks.common.sac_setup import transitions  # noqa: E402
+from benchmarks.common.timing import interleaved_ms  # noqa: E402
+from benchmarks.prediction.models import FM_DEFAULTS, MODELS  # noqa: E402
 from torchrl_gamma import GammaModelLoss, GammaModelTrainer  # noqa: E402
 from torchrl_gamma.envs import make_gym_env  # noqa: E402
 
@@ -52,7 +49,8 @@ INTEGRATION = (("midpoint", 8), ("midpoint", 4), ("midpoint", 2), ("euler", 4))
 
 
 def variant_name(hidden, method, steps) -> str:
-    """The ``--tag`` convention of issue 15's runs: ``fm_td2@w256x3m4`` = 256 × 3 field, 4
+    """The label convention of the committed runs (as in
+    :data:`~benchmarks.prediction.models.VARIANTS`): ``fm_td2@w256x3m4`` = 256 × 3 field, 4
     midpoint steps (the default 8 midpoint steps add nothing; Euler adds ``e``); the default
     field with the default integration is plain ``fm_td2``."""
     if tuple(hidden) == MODELS["fm_td2"].hidden_sizes and (method, steps) == ("midpoint", 8):
@@ -117,7 +115,7 @@ def timed_as(model: str, timed) -> str | None:
 
 
 def estimated_time_ratios(costs: list[dict], summary_path: Path) -> list[dict]:
-    """Per (env, γ, model) of a ``prediction.py`` summary whose model was timed here:
+    """Per (env, γ, model) of a quality benchmark's summary whose model was timed here:
     per-update ratio × stop-update ratio, against that cell's ``flow_mle`` (the estimated
     time ratio of that run, both models timed alike)."""
     per_update = {(r["env"], r["model"]): r["per_update_vs_flow"] for r in costs}
@@ -143,7 +141,7 @@ def estimated_time_ratios(costs: list[dict], summary_path: Path) -> list[dict]:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", default="pendulum,acrobot,reacher")
-    parser.add_argument("--summary", default=None, help="a prediction.py summary.csv")
+    parser.add_argument("--summary", default=None, help="a quality benchmark's summary.csv")
     parser.add_argument(
         "--costs", default=None, help="an earlier run's cost.csv: reuse it, measure nothing"
     )
@@ -172,6 +170,9 @@ def main(argv=None):
         write_csv(out / "cost.csv", costs)
         if times:
             write_csv(out / "time.csv", times)
+        config = dict(vars(args), fields=fields, integration=integration)
+        write_meta(out, module="benchmarks.prediction.cost", argv=argv, protocol=None,
+                   config=config)  # fmt: skip
 
 
 if __name__ == "__main__":

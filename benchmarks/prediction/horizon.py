@@ -3,7 +3,7 @@
 A γ-model trained by generative TD whose bootstrapping has not propagated far enough predicts
 a future that is too near: its occupancy is closer to μ(·|s, a; γ') for some γ' < γ. For a
 policy whose near future is worse than its far future (Pendulum's swing-up, Reacher's
-approach) that reads as a pessimistic value. This script reads a ``prediction.py``
+approach) that reads as a pessimistic value. This script reads a quality benchmark's
 ``metrics.csv`` (its per-start values V̂ at the trained γ), simulates the same starts'
 ground truth at a grid of discounts γ' (cached like the benchmark's), and compares the mean
 rewards r̄ = (1 − γ) V̂ with the Monte-Carlo r̄(γ') = E_{μ(γ')}[r_π]:
@@ -13,11 +13,13 @@ rewards r̄ = (1 − γ) V̂ with the Monte-Carlo r̄(γ') = E_{μ(γ')}[r_π]:
 written per model to ``horizon.csv`` with the whole curve (``rbar_mse`` at every γ'). γ_eff = γ
 says the error is not a horizon error; γ_eff < γ says the values are those of a shorter one.
 
-    python benchmarks/prediction_horizon.py --metrics docs/results/prediction_15/round4/metrics.csv \\
-        --envs pendulum,acrobot,reacher --gamma 0.99 --grid 0.9,0.95,0.97,0.98,0.985,0.99
+    python -m benchmarks.prediction.horizon \\
+        --metrics docs/results/prediction_15/round4/metrics.csv --out results/prediction/horizon
 
-``--smoke``: the metrics come from ``prediction.py --smoke`` (its tiny policy; pass that run's
-``--policy-dir``, ``--cache``, ``--starts``, ``--samples`` and ``--policy-frames``).
+The defaults are the converged protocol's (its envs, γ = 0.99, 32 starts, 512 samples, the
+cached policies). ``--smoke``: the metrics come from the quality benchmark's smoke protocol (its
+tiny policy; pass that run's ``--policy-dir``, ``--cache``, ``--starts``, ``--samples`` and
+``--policy-frames``).
 """
 
 from __future__ import annotations
@@ -25,7 +27,6 @@ from __future__ import annotations
 import argparse
 import csv
 import os
-import sys
 from pathlib import Path
 
 os.environ.setdefault("RL_WARNINGS", "False")
@@ -33,11 +34,10 @@ os.environ.setdefault("RL_WARNINGS", "False")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-BENCH = Path(__file__).resolve().parent
-ROOT = BENCH.parent
-sys.path.insert(0, str(BENCH))
-from _csvio import write_csv  # noqa: E402
-from _prediction_truth import (  # noqa: E402
+from benchmarks import ROOT  # noqa: E402
+from benchmarks.common.csvio import write_csv  # noqa: E402
+from benchmarks.common.meta import write_meta  # noqa: E402
+from benchmarks.prediction.truth import (  # noqa: E402
     ground_truth,
     load_policy,
     prediction_reward,
@@ -54,7 +54,7 @@ def effective_gamma(rbar_model: np.ndarray, rbar_mc: dict[float, np.ndarray]) ->
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--metrics", help="a prediction.py metrics.csv")
+    parser.add_argument("--metrics", help="a quality benchmark's metrics.csv")
     parser.add_argument("--envs", default="pendulum,acrobot,reacher")
     parser.add_argument("--gamma", type=float, default=0.99, help="the models' trained γ")
     parser.add_argument("--grid", default="0.9,0.95,0.97,0.98,0.985,0.99")
@@ -64,8 +64,8 @@ def main(argv=None):
     parser.add_argument("--policy-dir", default=str(ROOT / "benchmarks/cache/policies/{env}"))
     parser.add_argument("--cache", default=str(ROOT / "benchmarks/cache/ground_truth"))
     parser.add_argument("--seed", type=int, default=0, help="as the metrics' run")
-    parser.add_argument("--out", default=str(ROOT / "results" / "prediction_horizon"))
-    parser.add_argument("--smoke", action="store_true", help="a prediction.py --smoke run's")
+    parser.add_argument("--out", default=str(ROOT / "results" / "prediction" / "horizon"))
+    parser.add_argument("--smoke", action="store_true", help="a smoke protocol run's metrics")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     grid = sorted(float(g) for g in args.grid.split(","))
@@ -114,6 +114,8 @@ def main(argv=None):
                 flush=True,
             )
     write_csv(Path(args.out) / "horizon.csv", out_rows)
+    write_meta(Path(args.out), module="benchmarks.prediction.horizon", argv=argv, protocol=None,
+               config=vars(args))  # fmt: skip
 
 
 if __name__ == "__main__":

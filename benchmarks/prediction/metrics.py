@@ -9,10 +9,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from _csvio import parse_row, read_rows
-from _prediction_truth import FLOOR_MODEL, _save_atomic, numpy_policy, reward_pi, sample_actions
 from tensordict import TensorDict
 
+from benchmarks.common.csvio import parse_row, read_rows
+from benchmarks.prediction.truth import (
+    FLOOR_MODEL,
+    _save_atomic,
+    numpy_policy,
+    reward_pi,
+    sample_actions,
+)
 from torchrl_gamma.envs import make_gym_env
 from torchrl_gamma.functional import earth_movers_distance, energy_distance, sliced_wasserstein
 from torchrl_gamma.validation import monte_carlo_value
@@ -238,7 +244,7 @@ def summarise(rows):
 
 
 def summary_markdown(summary) -> str:
-    """The summary as a markdown table (README-ready), one row per env and γ, models side by
+    """The summary as a markdown table, one row per env and γ, models side by
     side: EMD / value MSE (in parentheses: relative to the variance of the true values over
     starts, 1 = no better than one constant value)."""
     models = list(dict.fromkeys(r["model"] for r in summary))
@@ -259,11 +265,10 @@ def summary_markdown(summary) -> str:
 
 
 def convergence_markdown(summary, reference: str = "flow_mle", floor: str = FLOOR_MODEL) -> str:
-    """The summary as a markdown table (``summary_detail.md``): one row per (env, γ, model) with the reported
-    starts' EMD and value MSE (relative), the updates to the best validation model and to the
-    stop, the training seconds to the stop, and each metric as a ratio to ``reference``'s in
-    the same cell (the issue's goals: flow matching at ≤ ½ the spline flow's EMD, ≤ ⅕ its
-    value MSE, at no more wall time), and the energy distance's ratio (unbiased: no floor).
+    """The summary as a markdown table (``summary_detail.md``): one row per (env, γ, model)
+    with the reported starts' EMD and value MSE (relative), the updates to the best validation
+    model and to the stop, the training seconds to the stop, and each metric as a ratio to
+    ``reference``'s in the same cell, and the energy distance's ratio (unbiased: no floor).
 
     Where the cell has a ``floor`` row (``--floor``: a second exact sample set scored as a
     model), a column adds the EMD *above* that floor as a ratio,

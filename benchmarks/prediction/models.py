@@ -5,11 +5,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
-from _convergence import Plateau, train_to_convergence
 
+from benchmarks.prediction.convergence import Plateau, train_to_convergence
 from torchrl_gamma import (
     DiscountSchedule,
     FlowGammaModel,
@@ -19,9 +18,6 @@ from torchrl_gamma import (
     GammaModelTrainer,
     GANGammaModel,
 )
-
-BENCH = Path(__file__).resolve().parent
-ROOT = BENCH.parent
 
 
 @dataclass(frozen=True)
@@ -73,6 +69,42 @@ MODELS: dict[str, ModelSpec] = {
 }
 
 
+# Named variants: a family of :data:`MODELS` with options of its own, under the label the
+# committed runs use (``<family>@<options>``: ``w256x3`` a 256 × 3 field; ``m2`` 2 midpoint
+# integration steps, ``e4`` 4 Euler steps, none: 8 midpoint steps; ``f0`` no time features;
+# ``c1250`` a 1,250-update discount curriculum; ``s20k`` a 20,000-update cap; ``v`` the
+# value monitor). A label in ``--models`` or a protocol's ``models`` is a family or a variant.
+W256X3 = dict(model="fm_td2", fm_hidden="256,256,256")
+VARIANTS: dict[str, dict] = {
+    "fm_td2@w256x3": W256X3,
+    "fm_td2@w512x3": dict(model="fm_td2", fm_hidden="512,512,512"),
+    "fm_td2@w256x3m1": dict(W256X3, fm_steps=1),
+    # the results page's flow-matching model (docs/results/prediction.md): the lowest value
+    # error of the models that cost less than the spline flow
+    "fm_td2@w256x3m2": dict(W256X3, fm_steps=2),
+    "fm_td2@w256x3m4": dict(W256X3, fm_steps=4),
+    "fm_td2@w256x3e4": dict(W256X3, fm_steps=4, fm_method="euler"),
+    "fm_td2@w256x3m2f0": dict(W256X3, fm_steps=2, fm_frequencies=0),
+    "fm_td2@w256x3m2f16": dict(W256X3, fm_steps=2, fm_frequencies=16),
+    "fm_td2@w256x3m2v": dict(W256X3, fm_steps=2, monitor="value_rel"),
+    "fm_td2@w256x3c1250": dict(W256X3, curriculum_steps=1250),
+    # twice the cap with the 10,000-update run's discount schedule
+    "fm_td2@w256x3m2s20k": dict(W256X3, fm_steps=2, steps=20000, curriculum_steps=2500),
+    "fm_td_cfm_c@w256x3m2": dict(W256X3, model="fm_td_cfm_c", fm_steps=2),
+    "flow_mle@c1250": dict(model="flow_mle", curriculum_steps=1250),
+}
+# what a variant may set: the training options of the command line
+VARIANT_OPTIONS = (
+    "model", "steps", "tau", "tau_end", "curriculum_steps", "monitor", "fm_hidden", "fm_steps",
+    "fm_method", "fm_frequencies",
+)  # fmt: skip
+
+
+def family(label: str) -> str:
+    """The :data:`MODELS` family of a model label (a family or a :data:`VARIANTS` name)."""
+    return VARIANTS[label]["model"] if label in VARIANTS else label
+
+
 # ------------------------------------------------------------------------------ training
 def is_flow_matching(spec: ModelSpec) -> bool:
     return spec.build is _flow_matching
@@ -104,10 +136,10 @@ def train_gamma_model(
     (default ``steps // 4`` each: γ reached at half the budget).
 
     With ``evaluate`` (model -> validation metrics) the model is evaluated every
-    ``eval_every`` updates and ``rule`` (a :class:`~_convergence.Plateau` on ``monitor``,
+    ``eval_every`` updates and ``rule`` (a :class:`~benchmarks.prediction.convergence.Plateau` on ``monitor``,
     counted only once γ is reached) stops it and restores the best validation state.
 
-    Returns ``(model, curve, info)`` (see :func:`~_convergence.train_to_convergence`).
+    Returns ``(model, curve, info)`` (see :func:`~benchmarks.prediction.convergence.train_to_convergence`).
     """
     torch.manual_seed(seed)
     options = {**FM_DEFAULTS, **(fm_options or {})} if is_flow_matching(spec) else {}

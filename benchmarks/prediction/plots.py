@@ -3,12 +3,7 @@ against γ."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
-
-BENCH = Path(__file__).resolve().parent
-ROOT = BENCH.parent
 
 
 def _angles(o, i, j):

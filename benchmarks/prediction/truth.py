@@ -13,18 +13,15 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import ExplorationType, set_exploration_type
 
+from benchmarks.common.recipe_config import recipe_config
 from torchrl_gamma import AnalyticReward
 from torchrl_gamma.envs import ENVIRONMENTS, make_env, make_gym_env, reward_module_for
 from torchrl_gamma.validation import monte_carlo_occupancy
 
-BENCH = Path(__file__).resolve().parent
-ROOT = BENCH.parent
-
 
 # ------------------------------------------------------------------------------ policy
-def policy_config(env: str, frames: int, run_dir: Path, smoke: bool):
-    from hydra import compose, initialize_config_dir
-
+def policy_config(env: str, frames: int, run_dir: Path, tiny: bool):
+    """The SAC recipe's configuration of the policy (``tiny``: the smoke protocol's)."""
     overrides = [
         f"env={env}",
         f"collector.total_frames={frames}",
@@ -32,7 +29,7 @@ def policy_config(env: str, frames: int, run_dir: Path, smoke: bool):
         f"logger.eval_every={max(frames // 4, 1)}",
         f"run_dir={run_dir}",
     ]
-    if smoke:
+    if tiny:
         overrides += [
             "collector.init_random_frames=100",
             "collector.frames_per_batch=50",
@@ -40,11 +37,10 @@ def policy_config(env: str, frames: int, run_dir: Path, smoke: bool):
             "network.hidden_sizes=[32,32]",
             "logger.eval_episodes=1",
         ]
-    with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
-        return compose("sac", overrides=overrides)
+    return recipe_config("sac", overrides)
 
 
-def load_policy(env: str, policy_dir: Path, frames: int, smoke: bool):
+def load_policy(env: str, policy_dir: Path, frames: int, tiny: bool):
     """The SAC recipe's actor and replay buffer from ``policy_dir`` (trained there if absent).
 
     Returns ``(actor, transitions TensorDict, policy id)``; the id hashes the actor's weights
@@ -56,7 +52,7 @@ def load_policy(env: str, policy_dir: Path, frames: int, smoke: bool):
     from torchrl_gamma.recipes.builders import build_parts
 
     ckpt = policy_dir / "checkpoints" / "last.pt"
-    cfg = policy_config(env, frames, policy_dir, smoke)
+    cfg = policy_config(env, frames, policy_dir, tiny)
     if not ckpt.exists():
         print(f"training a SAC policy for {env} ({frames} frames) into {policy_dir}", flush=True)
         os.environ.setdefault("TQDM_DISABLE", "1")

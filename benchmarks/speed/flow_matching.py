@@ -8,25 +8,21 @@ the same model and noise integrated with 256 midpoint steps, relative to the sam
 field a γ-model actually learns, not a random network). Also the cost of one training step of
 each TD objective at the recipe's 8 midpoint steps.
 
-    python benchmarks/flow_matching.py
-    python benchmarks/flow_matching.py --smoke
+    python -m benchmarks.speed.flow_matching
+    python -m benchmarks.speed.flow_matching --smoke
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import sys
-from pathlib import Path
 
 os.environ.setdefault("RL_WARNINGS", "False")
 
 import torch  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _sac_setup import transitions as random_transitions  # noqa: E402
-from _timing import interleaved_ms  # noqa: E402
-
+from benchmarks.common.sac_setup import transitions as random_transitions  # noqa: E402
+from benchmarks.common.timing import interleaved_ms  # noqa: E402
 from torchrl_gamma import (  # noqa: E402
     FlowGammaModel,
     FlowMatchingGammaModel,

@@ -5,16 +5,14 @@ observation dims 3, 11 and 17, side by side with a plain nflows neural spline fl
 size (``PiecewiseRationalQuadraticCouplingTransform`` with nflows' masked linear tails), and
 optionally the ``torch.compile``-d training step. A training step is log_prob + backward + Adam.
 
-    python benchmarks/generators.py            # full run (a few minutes on 2 cores)
-    python benchmarks/generators.py --smoke    # tiny sizes, seconds (CI)
-    python benchmarks/generators.py --compile  # add the torch.compile'd training step
+    python -m benchmarks.speed.generators            # full run (a few minutes on 2 cores)
+    python -m benchmarks.speed.generators --smoke    # tiny sizes, seconds (CI)
+    python -m benchmarks.speed.generators --compile  # add the torch.compile'd training step
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import torch
 from nflows.distributions import StandardNormal
@@ -22,11 +20,9 @@ from nflows.flows import Flow
 from nflows.transforms import CompositeTransform, PiecewiseRationalQuadraticCouplingTransform
 from nflows.utils import torchutils
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import interleaved_ms  # noqa: E402
-
-from torchrl_gamma import FlowGammaModel, GANGammaModel  # noqa: E402
-from torchrl_gamma.modules.flow import _Conditioner  # noqa: E402
+from benchmarks.common.timing import interleaved_ms
+from torchrl_gamma import FlowGammaModel, GANGammaModel
+from torchrl_gamma.modules.flow import _Conditioner
 
 
 def plain_nflows(obs_dim, act_dim, layers, bins, hidden):

@@ -5,24 +5,20 @@ MLPs and 2 critics, batch 256. The γ-model's own training step (GammaModelLoss,
 objective) is reported separately: it is not part of the SAC update. All variants are timed in
 the same run, interleaved.
 
-    python benchmarks/gmve.py           # obs dim 3 (Pendulum-sized)
-    python benchmarks/gmve.py --smoke   # tiny sizes (CI)
+    python -m benchmarks.speed.gmve           # obs dim 3 (Pendulum-sized)
+    python -m benchmarks.speed.gmve --smoke   # tiny sizes (CI)
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _sac_setup import make_sac, reward_module, sac_step_fn, transitions  # noqa: E402
-from _timing import interleaved_ms  # noqa: E402
-from losses import gamma_step_fn  # noqa: E402
-
-from torchrl_gamma import FlowGammaModel, GammaModelLoss, GammaMVEEstimator  # noqa: E402
+from benchmarks.common.sac_setup import make_sac, reward_module, sac_step_fn, transitions
+from benchmarks.common.timing import interleaved_ms
+from benchmarks.speed.losses import gamma_step_fn
+from torchrl_gamma import FlowGammaModel, GammaModelLoss, GammaMVEEstimator
 
 
 def main(argv=None):

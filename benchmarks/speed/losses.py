@@ -4,23 +4,19 @@ Paper batch sizes: flow objectives 1024 transitions x 1 sample, GAN objectives 1
 step = loss forward + backward + Adam + SoftUpdate. The SAC update (batch 256, 256x256 MLPs,
 2 critics) is timed in the same run, interleaved, so the ratios are robust to machine drift.
 
-    python benchmarks/losses.py           # obs dims 3 and 17
-    python benchmarks/losses.py --smoke   # tiny sizes (CI)
+    python -m benchmarks.speed.losses           # obs dims 3 and 17
+    python -m benchmarks.speed.losses --smoke   # tiny sizes (CI)
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _sac_setup import make_sac, sac_step_fn, transitions  # noqa: E402
-from _timing import interleaved_ms  # noqa: E402
-
-from torchrl_gamma import FlowGammaModel, GammaModelLoss, GammaModelTrainer, GANGammaModel  # noqa: E402
+from benchmarks.common.sac_setup import make_sac, sac_step_fn, transitions
+from benchmarks.common.timing import interleaved_ms
+from torchrl_gamma import FlowGammaModel, GammaModelLoss, GammaModelTrainer, GANGammaModel
 
 
 def gamma_step_fn(loss, td):

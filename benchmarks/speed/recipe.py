@@ -19,31 +19,33 @@ is a ratio measured in this run. Printed and written as CSV (``--out``):
   matmul-bound time — FLOPs of the conditioner MLPs (and the actor pass of the step), and
   this machine's measured matmul time at exactly those shapes.
 
-    python benchmarks/recipe_speed.py --out docs/results/speed   # the README's tables
-    python benchmarks/recipe_speed.py --no-compile                # eager only (~1 min)
-    python benchmarks/recipe_speed.py --smoke                     # tiny sizes (CI)
+    python -m benchmarks.speed.recipe --out docs/results/speed   # docs/results/speed.md
+    python -m benchmarks.speed.recipe --no-compile                # eager only (~1 min)
+    python -m benchmarks.speed.recipe --smoke                     # tiny sizes (tests)
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # recipes/ as a package, for the recipe's own update step
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _csvio import write_csv  # noqa: E402
+from benchmarks import ROOT
+from benchmarks.common.csvio import write_csv
+from benchmarks.common.meta import write_meta
+from benchmarks.common.recipe_config import recipe_config
+from benchmarks.common.timing import interleaved_ms
+from benchmarks.control.methods import PAPER
 
 os.environ.setdefault("RL_WARNINGS", "False")
 
-# The configuration the README's speed tables measure: the paper's γ-MVE value with one sample
-# per target (the recipe's default until issue 13's fifth round); --smoke shrinks it.
-MEASURED = ["gmve.horizon_weighting=none", "gmve.num_samples=1"]
+# What docs/results/speed.md measures: the paper's γ-MVE value with one sample per target, the
+# cheapest γ-MVE target (the recipe's default, STEVE's weights over M = 4, costs more: its
+# control runs' wall times are on docs/results/control.md); --smoke shrinks it.
+MEASURED = PAPER
 SMOKE = [
     "network.hidden_sizes=[32,32]",
     "gamma_model.hidden_sizes=[16]",
@@ -52,6 +54,11 @@ SMOKE = [
     "gamma_model.batch_size=32",
     "collector.frames_per_batch=10",
 ]
+
+
+def measured(args) -> list[str]:
+    """The recipes' overrides: :data:`MEASURED`, and with ``--smoke`` :data:`SMOKE`."""
+    return [*MEASURED, *(SMOKE if args.smoke else [])]
 
 
 class Phases:
@@ -81,7 +88,6 @@ class Recipe:
 
     def __init__(self, label, config_name, overrides, data, compile_backend=None):
         import torch
-        from hydra import compose, initialize_config_dir
         from torchrl.data import LazyTensorStorage, ReplayBuffer
         from torchrl.record.loggers import get_logger
 
@@ -91,8 +97,7 @@ class Recipe:
         from torchrl_gamma.recipes.collectors import make_collector
         from torchrl_gamma.recipes.compile import compile_parts
 
-        with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config"), version_base="1.3"):
-            self.cfg = cfg = compose(config_name, overrides=list(overrides))
+        self.cfg = cfg = recipe_config(config_name, overrides)
         self.label, self.update = label, update
         torch.manual_seed(0)
         env = make_env(cfg.env.name, seed=0)
@@ -190,7 +195,7 @@ def graph_count() -> int:
 
 def recipe_comparison(data, args, modes) -> tuple[list, list]:
     """Rounds of every (recipe, mode) alternating; returns the recipes rows and phase rows."""
-    extra = [*MEASURED, *(SMOKE if args.smoke else [])]
+    extra = measured(args)
     recipes = []
     for mode in modes:
         backend = None if mode == "eager" else "inductor"
@@ -242,9 +247,7 @@ def recipe_comparison(data, args, modes) -> tuple[list, list]:
 def estimator_costs(data, args, modes) -> list[dict]:
     """SAC update with TD(0) vs γ-MVE (H = 1) targets at M = 1 and M = 8, eager and as
     ``compile=true`` compiles it, all interleaved."""
-    from _timing import interleaved_ms
-
-    extra = [*MEASURED, *(SMOKE if args.smoke else [])]
+    extra = measured(args)
     fns = {}
     for mode in modes:
         for m in (1, 8):
@@ -282,10 +285,9 @@ def estimator_costs(data, args, modes) -> list[dict]:
 def flow_bound(data, args, modes) -> list[dict]:
     """The flow γ-model's sampling and training step against their matmul-bound time."""
     import torch
-    from _timing import interleaved_ms
     from torch.nn import functional as F
 
-    extra = [*MEASURED, *(SMOKE if args.smoke else [])]
+    extra = measured(args)
     fns, recipes = {}, []
     for mode in modes:
         r = Recipe("flow", "sac_gmve", extra, data)
@@ -386,7 +388,7 @@ def main(argv=None) -> None:
     parser.add_argument("--rounds", type=int, default=3, help="timed rounds per recipe")
     parser.add_argument("--no-compile", action="store_true", help="eager only")
     parser.add_argument("--warm-cache", action="store_true", help="reuse the inductor cache")
-    parser.add_argument("--out", type=Path, default=Path("results/recipe_speed"))
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "speed")
     args = parser.parse_args(argv)
     if not args.warm_cache:  # time a cold compilation, as a fresh machine sees it
         os.environ["TORCHINDUCTOR_CACHE_DIR"] = tempfile.mkdtemp(prefix="inductor_")
@@ -408,7 +410,9 @@ def main(argv=None) -> None:
     for name, rows in tables.items():
         print_table(titles[name], rows)
         write_csv(args.out / f"{name}.csv", rows)
-    print(f"\nthreads 1; CSVs in {args.out}")
+    config = dict(vars(args), modes=modes, overrides=measured(args))
+    write_meta(args.out, module="benchmarks.speed.recipe", argv=argv, protocol=None, config=config)
+    print(f"\nthreads 1; CSVs and meta.json in {args.out}")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,36 @@
+"""The control benchmark's methods: each a recipe configuration plus hydra overrides, so that
+methods differ only in their value targets (results: ``docs/results/control.md``).
+
+The four core methods are what the results page compares; the ablations that led to today's
+defaults are in :mod:`benchmarks.control.ablations`, defined against :data:`PAPER`.
+"""
+
+from __future__ import annotations
+
+# The paper's γ-MVE setting: the H-step value, one γ-model sample per target. The recipe's
+# default (``gmve``) weights the horizons by STEVE's inverse variances over M = 4 rollouts
+# instead (docs/results/control.md: the two tie with SAC; docs/ablations.md: how it was chosen).
+PAPER = ["gmve.horizon_weighting=last", "gmve.num_samples=1"]
+
+
+def paper(*overrides: str) -> list[str]:
+    """``overrides`` on top of :data:`PAPER`; a key set in both is the method's, and appears
+    once in the overrides a run records.
+
+    Example:
+        >>> paper("gmve.num_samples=8")
+        ['gmve.horizon_weighting=last', 'gmve.num_samples=8']
+    """
+    keys = {o.split("=", 1)[0] for o in overrides}
+    return [*(o for o in PAPER if o.split("=", 1)[0] not in keys), *overrides]
+
+
+# method -> (recipe config, overrides)
+METHODS = {
+    "sac": ("sac", []),  # recipes/sac.py: TD(0) targets
+    # classic MVE: a one-step Gaussian model at γ = 0, H = 1, M = 1
+    "mve": ("sac_gmve", ["+preset=mve"]),
+    # the recipe's defaults: model γ 0.8, γ̃ 0.99, H = 1, STEVE's weights over M = 4 rollouts
+    "gmve": ("sac_gmve", []),
+    "gmve_paper": ("sac_gmve", PAPER),  # the paper's setting: H-step value, M = 1
+}

@@ -1,0 +1,1 @@
+"""Infrastructure: what the Ray sweep runner and the recipe's collectors cost."""

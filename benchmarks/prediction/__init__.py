@@ -1,0 +1,1 @@
+"""Prediction quality: γ-models against Monte-Carlo ground truth (distributions and values)."""

@@ -1,0 +1,213 @@
+"""The prediction benchmark's Ray tasks: one (env, γ) cell's ground truth, one γ-model trained
+and scored on it, the metrics' sampling floor, and the cells' results put together.
+
+Every task takes the resolved command-line options (``args``); a model's task takes its own
+copy (:func:`model_options`), with its variant's options applied.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+from benchmarks.prediction.convergence import Plateau
+from benchmarks.prediction.metrics import evaluate_gamma_model, mean_metrics, value_map
+from benchmarks.prediction.models import (
+    MODELS,
+    VARIANTS,
+    family,
+    is_flow_matching,
+    train_gamma_model,
+)
+from benchmarks.prediction.truth import (
+    FLOOR_MODEL,
+    FLOOR_SEED,
+    EmpiricalOccupancy,
+    ground_truth,
+    load_policy,
+    prediction_reward,
+    start_order,
+)
+
+
+def policy_dir(args, env) -> Path:
+    return Path(args.policy_dir.format(env=env))
+
+
+def cell_inputs(env, gamma, args) -> dict:
+    """What every model of one (env, γ) cell is evaluated on: the policy and its buffer, the
+    start pairs and their Monte-Carlo ground truth (simulated on the first call, then read
+    from the cache; :func:`prepare_cell` makes that first call, and the value map's), and
+    with ``--converge`` the validation starts (disjoint from the reported ones) and theirs."""
+    torch.set_num_threads(1)
+    actor, data, policy_id = load_policy(env, policy_dir(args, env), args.policy_frames, args.tiny)
+    idx = start_order(data, args.seed)
+    out = dict(actor=actor, data=data, policy_id=policy_id)
+    splits = [("", idx[: args.starts])]
+    if args.converge:
+        splits.append(("val_", idx[args.starts : args.starts + args.val_starts]))
+    for prefix, rows in splits:
+        obs, act = data["observation"][rows], data["action"][rows]
+        truth = ground_truth(env, actor, policy_id, obs, act, gamma, args.samples, Path(args.cache))
+        out.update({f"{prefix}obs": obs, f"{prefix}act": act, f"{prefix}truth": truth})
+    return out
+
+
+def has_value_map(env, gamma, args) -> bool:
+    return env == "pendulum" and gamma == max(args.gamma_list)
+
+
+def _map_args(args):
+    return args.grid, args.map_samples, args.map_rollouts, Path(args.cache)
+
+
+def prepare_cell(env, gamma, args) -> None:
+    """A Ray task: the cell's ground truth (and value-map returns) into the cache, before its
+    model tasks read them — so that they are simulated once, not once per model."""
+    inputs = cell_inputs(env, gamma, args)
+    if has_value_map(env, gamma, args):
+        reward = prediction_reward(env)
+        value_map(env, [], inputs["actor"], reward, gamma, *_map_args(args))
+
+
+def floor_cell(env, gamma, args) -> list[dict]:
+    """A Ray task (``--floor``): a second, independent Monte-Carlo sample set of the cell's
+    reported starts (cached like the first, seed :data:`FLOOR_SEED`) scored against the first
+    as the model ``monte_carlo`` — each metric's sampling floor (see
+    :class:`~benchmarks.prediction.truth.EmpiricalOccupancy`)."""
+    inputs = cell_inputs(env, gamma, args)
+    actor, obs, act = inputs["actor"], inputs["obs"], inputs["act"]
+    second = ground_truth(
+        env, actor, inputs["policy_id"], obs, act, gamma, args.samples, Path(args.cache),
+        seed=FLOOR_SEED,
+    )  # fmt: skip
+    rows, _ = evaluate_gamma_model(
+        EmpiricalOccupancy(second), obs, act, inputs["truth"], prediction_reward(env), actor,
+        gamma, seed=args.seed,
+    )  # fmt: skip
+    for r in rows:
+        r.update(
+            env=env, gamma=gamma, model=FLOOR_MODEL, train_steps=0, train_seconds=0.0,
+            stop_steps=0,
+        )  # fmt: skip
+    return rows
+
+
+def validation_metrics(inputs, reward, gamma, seed) -> Callable:
+    """``model -> {emd, value_mse, value_rel}`` on the cell's validation starts (the
+    convergence curve; under a forked RNG, so evaluating does not change training)."""
+
+    def evaluate(model) -> dict:
+        with torch.random.fork_rng(devices=[]):
+            rows, _ = evaluate_gamma_model(
+                model, inputs["val_obs"], inputs["val_act"], inputs["val_truth"], reward,
+                inputs["actor"], gamma, seed=seed,
+            )  # fmt: skip
+        return mean_metrics(rows)
+
+    return evaluate
+
+
+def model_options(args, label: str) -> argparse.Namespace:
+    """``args`` for the model ``label`` (a :data:`MODELS` family, a :data:`VARIANTS` name or a
+    ``--load`` name): the variant's options over the command line's, its ``family`` and its
+    output ``label`` (with ``--tag``)."""
+    options = argparse.Namespace(**vars(args))
+    options.family, options.label = family(label), label + args.tag
+    for key, value in VARIANTS.get(label, {}).items():
+        if key != "model":
+            setattr(options, key, value)
+    return options
+
+
+def model_path(args, env, gamma) -> Path:
+    return Path(args.out) / "models" / f"{env}_g{gamma}_{args.label}.pt"
+
+
+def run_model(env, gamma, args, loaded) -> dict:
+    """A Ray task: train (or load) one γ-model (``args`` from :func:`model_options`) at one
+    (env, γ) and evaluate it on the cell's cached ground truth; returns its per-start rows,
+    samples, value map (Pendulum) and, with ``--converge``, its validation curve.
+    ``--save-models`` writes the trained module."""
+    inputs = cell_inputs(env, gamma, args)
+    actor, data, obs, act = (inputs[k] for k in ("actor", "data", "obs", "act"))
+    obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
+    reward = prediction_reward(env)
+    curve, info = [], dict(steps=0, best_step=0, seconds=0.0)
+    if args.family in loaded:
+        model = torch.load(loaded[args.family], weights_only=False)
+    else:
+        spec = MODELS[args.family]
+        hidden = (16,) if args.tiny else spec.hidden_sizes
+        if is_flow_matching(spec) and args.fm_hidden and not args.tiny:
+            hidden = tuple(int(h) for h in str(args.fm_hidden).split(","))
+        converge = {}
+        if args.converge:
+            converge = dict(
+                evaluate=validation_metrics(inputs, reward, gamma, args.seed),
+                eval_every=args.eval_every,
+                rule=Plateau(patience=args.patience, min_rel=args.min_rel),
+                monitor=args.monitor,
+            )
+        fm = dict(
+            num_steps=args.fm_steps, method=args.fm_method, num_frequencies=args.fm_frequencies
+        )
+        model, curve, info = train_gamma_model(
+            spec, obs_dim, act_dim, data, actor, gamma, args.steps, hidden, args.seed, args.tau,
+            fm_options=fm, curriculum_steps=args.curriculum_steps, tau_end=args.tau_end,
+            **converge,
+        )  # fmt: skip
+        if args.save_models:
+            path = model_path(args, env, gamma)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            torch.save(model, path)
+    model.eval()
+    per_start, samples = evaluate_gamma_model(
+        model, obs, act, inputs["truth"], reward, actor, gamma, seed=args.seed
+    )
+    label = args.label
+    for r in per_start:
+        r.update(
+            env=env, gamma=gamma, model=label, train_steps=info["best_step"],
+            train_seconds=info["seconds"], stop_steps=info["steps"],
+        )  # fmt: skip
+    for point in curve:
+        point.update(env=env, gamma=gamma, model=label)
+    means = mean_metrics(per_start)
+    print(
+        f"  {env:9s} γ={gamma:<5} {label:13s} EMD {means['emd']:7.3f}  "
+        f"value MSE {means['value_mse']:10.3f}  "
+        f"train {info['seconds']:5.0f} s, {info['steps']} updates (best {info['best_step']})",
+        flush=True,
+    )
+    out = dict(
+        rows=per_start, samples=samples, truth=inputs["truth"][:3], obs=obs[:3].numpy(),
+        curve=curve,
+    )  # fmt: skip
+    if has_value_map(env, gamma, args):
+        out["value_map"] = value_map(env, [(label, model)], actor, reward, gamma, *_map_args(args))
+    return out
+
+
+def merge_cells(cells, results: dict, labels) -> dict:
+    """Per (env, γ) cell: the models' rows, samples and value maps together, in ``labels``
+    order (``results`` keyed by (env, γ, label))."""
+    merged = {}
+    for cell in cells:
+        parts = [results[(*cell, label)] for label in labels]
+        out = dict(
+            rows=[r for p in parts for r in p["rows"]],
+            samples={label: p["samples"] for label, p in zip(labels, parts, strict=True)},
+            truth=parts[0]["truth"],
+            obs=parts[0]["obs"],
+        )
+        if "value_map" in parts[0]:
+            th, thd, maps = parts[0]["value_map"]
+            for p in parts[1:]:
+                maps.update(p["value_map"][2])
+            out["value_map"] = (th, thd, maps)
+        merged[cell] = out
+    return merged

@@ -1,0 +1,69 @@
+"""Every committed results table regenerates from its committed runs, without training: the
+analysis-only commands the results pages cite write the committed tables again."""
+
+import csv
+import math
+from pathlib import Path
+
+import pytest
+
+from benchmarks.control.compare import main as control
+from benchmarks.prediction.cost import main as cost
+from benchmarks.prediction.quality import main as prediction
+
+RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
+
+
+def same_numbers(ours: Path, committed: Path) -> None:
+    """The two CSVs hold the same rows and columns, numbers equal as numbers (an int written
+    as 0 or 0.0, NaN as NaN)."""
+
+    def rows(path):
+        with open(path) as f:
+            return list(csv.DictReader(f))
+
+    a, b = rows(ours), rows(committed)
+    assert len(a) == len(b) and list(a[0]) == list(b[0]), committed
+    for x, y in zip(a, b, strict=True):
+        for key in y:
+            if x[key] == y[key]:
+                continue
+            u, v = float(x[key]), float(y[key])
+            assert u == v or (math.isnan(u) and math.isnan(v)), (committed, key, x[key], y[key])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "protocol,folder",
+    [
+        ("evidence", "evidence"),
+        ("evidence_mc30k", "evidence_mc30k"),
+        ("evidence_acrobot20k", "evidence_acrobot20k"),
+    ],
+)
+def test_control_tables_regenerate_from_the_committed_runs(tmp_path, protocol, folder):
+    committed = RESULTS / "control" / folder
+    argv = ["--protocol", protocol, "--analyse-only", "--runs", str(committed / "runs")]
+    control([*argv, "--out", str(tmp_path)])
+    for name in ("table.csv", "table.md", "curves.csv", "runs.csv"):
+        assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
+
+
+@pytest.mark.slow
+def test_prediction_tables_regenerate_from_the_committed_metrics(tmp_path):
+    """The converged table (prediction_15/round4: summaries and the time ratios) and the
+    across-γ table (prediction/), each from its committed metrics.csv and cost.csv."""
+    round4 = RESULTS / "prediction_15" / "round4"
+    prediction(["--models", "", "--no-floor", "--merge", str(round4 / "metrics.csv"),
+                "--out", str(tmp_path / "r4")])  # fmt: skip
+    for name in ("summary.md", "summary_detail.md", "curves.csv"):
+        assert (tmp_path / "r4" / name).read_bytes() == (round4 / name).read_bytes(), name
+    same_numbers(tmp_path / "r4" / "summary.csv", round4 / "summary.csv")
+    cost(["--costs", str(round4 / "cost.csv"), "--summary", str(round4 / "summary.csv"),
+          "--out", str(tmp_path / "r4")])  # fmt: skip
+    assert (tmp_path / "r4" / "time.csv").read_bytes() == (round4 / "time.csv").read_bytes()
+    across = RESULTS / "prediction"
+    prediction(["--protocol", "across_gamma", "--models", "", "--merge",
+                str(across / "metrics.csv"), "--out", str(tmp_path / "across")])  # fmt: skip
+    assert (tmp_path / "across" / "summary.md").read_bytes() == (across / "summary.md").read_bytes()
+    same_numbers(tmp_path / "across" / "summary.csv", across / "summary.csv")
