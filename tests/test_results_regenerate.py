@@ -15,15 +15,15 @@ RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
 
 
 def same_numbers(ours: Path, committed: Path) -> None:
-    """The two CSVs hold the same rows and columns, numbers equal as numbers (an int written
-    as 0 or 0.0, NaN as NaN)."""
+    """The two CSVs hold the same rows, and ours every committed column (a folder written before
+    a column was added lacks it), numbers equal as numbers (0 or 0.0, NaN as NaN)."""
 
     def rows(path):
         with open(path) as f:
             return list(csv.DictReader(f))
 
     a, b = rows(ours), rows(committed)
-    assert len(a) == len(b) and list(a[0]) == list(b[0]), committed
+    assert len(a) == len(b) and set(b[0]) <= set(a[0]), committed
     for x, y in zip(a, b, strict=True):
         for key in y:
             if x[key] == y[key]:
