@@ -79,7 +79,9 @@ def protocol_of(argv) -> dict:
 
 
 def parser_for(protocol: dict) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.control.compare", description=__doc__.splitlines()[0]
+    )
     parser.add_argument(
         "--protocol",
         default=protocol["name"],

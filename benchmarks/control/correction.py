@@ -88,6 +88,8 @@ def correction_stats(run_dir: Path, transitions: int, samples: int, seed: int = 
 
 
 def main(argv=None):
+    # the defaults are the shrinkage ablation's (docs/ablations.md): its runs under the short
+    # protocol, 2,048 transitions, 32 rollouts per state
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", default=str(ROOT / "results" / "control" / "short" / "runs"))
     parser.add_argument("--envs", default="pendulum,acrobot")

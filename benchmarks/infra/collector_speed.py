@@ -73,6 +73,7 @@ def time_collector(env_name: str, overrides: list[str], frames: int, batch: int)
 
 
 def main(argv=None):
+    # the defaults are the measurement of docs/results/speed.md#ray
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", default="pendulum,halfcheetah")
     parser.add_argument("--configs", default=",".join(CONFIGS))

@@ -54,6 +54,7 @@ RUNNERS = {"process pool": pool_sweep, "ray": ray_sweep}
 
 
 def main(argv=None):
+    # the defaults are the measurement of docs/results/speed.md#ray
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=4, help="runs per sweep (seeds)")
     parser.add_argument("--frames", type=int, default=3000, help="frames per run")

@@ -44,6 +44,7 @@ from benchmarks.prediction.models import FM_DEFAULTS, MODELS  # noqa: E402
 from torchrl_gamma import GammaModelLoss, GammaModelTrainer  # noqa: E402
 from torchrl_gamma.envs import make_gym_env  # noqa: E402
 
+# the fields and integrations of the converged runs (docs/results/prediction.md: time.csv)
 FIELDS = ((256, 256), (256, 256, 256), (512, 512, 512))
 INTEGRATION = (("midpoint", 8), ("midpoint", 4), ("midpoint", 2), ("euler", 4))
 

@@ -53,6 +53,7 @@ def effective_gamma(rbar_model: np.ndarray, rbar_mc: dict[float, np.ndarray]) ->
 
 
 def main(argv=None):
+    # the defaults are the converged protocol's (docs/results/prediction.md: horizon.csv)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--metrics", help="a quality benchmark's metrics.csv")
     parser.add_argument("--envs", default="pendulum,acrobot,reacher")

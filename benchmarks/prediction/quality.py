@@ -128,7 +128,9 @@ def as_flag_value(value):
 
 
 def parser_for(protocol: dict) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.prediction.quality", description=__doc__.splitlines()[0]
+    )
     parser.add_argument(
         "--protocol",
         default=protocol["name"],

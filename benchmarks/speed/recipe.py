@@ -383,6 +383,7 @@ def print_table(title: str, rows: list[dict]) -> None:
 
 
 def main(argv=None) -> None:
+    # the defaults are the measurement of docs/results/speed.md
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--smoke", action="store_true", help="tiny sizes (CI)")
     parser.add_argument("--rounds", type=int, default=3, help="timed rounds per recipe")
