@@ -35,7 +35,7 @@ class FlowMatchingGammaModel(NormalizedGammaModel):
     one field evaluation per step, error O(1/steps); ``"midpoint"``: two, error O(1/steps²)).
     Sampling costs ``num_steps`` (×2 for midpoint) MLP passes; the TD objectives also integrate
     the *target* field once per update, so ``num_steps`` sets training cost too. It can be
-    changed after training (``model.num_steps = 20``). ``benchmarks/flow_matching.py`` measures
+    changed after training (``model.num_steps = 20``). ``benchmarks/speed/flow_matching.py`` measures
     cost and accuracy against it; on a 2-core CPU (batch 1024, 3-D states, 2×256 field) midpoint
     sampling took 23 / 42 / 85 ms at 2 / 4 / 8 steps with relative errors 0.11 / 0.054 / 0.016
     against a 256-step solution (Euler: 11 / 22 / 41 ms, errors 0.63 / 0.31 / 0.14), beside

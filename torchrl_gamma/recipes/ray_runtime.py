@@ -1,7 +1,7 @@
 """Starting or joining Ray quietly, and the error that names the extra when Ray is missing.
 
 Shared by the recipe's ``collector.backend=ray`` and the benchmarks' sweep runner
-(``benchmarks/_runner.py``).
+(``benchmarks/common/runner.py``).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 type: flow_matching
 hidden_sizes: [128, 128]    # the flow preset's size: comparable cost per sample
 num_steps: 4              # ODE steps per sample: the speed/quality knob (midpoint: 2 evals each;
-                          # benchmarks/flow_matching.py: 4 steps 0.05 std error, 8 steps 0.016)
+                          # benchmarks/speed/flow_matching.py: 4 steps 0.05 std error, 8 steps 0.016)
 method: midpoint          # euler | midpoint
 delta: true
 objective: td2_cfm        # td2_cfm | td_cfm | td_cfm_c
