@@ -137,6 +137,8 @@ class Recipe:
         ph.wrap(p.sac_loss, "forward", "SAC forward (incl. estimator)")
         ph.wrap(p.sac_optimizer, "step", "SAC optimiser")
         ph.wrap(p.sac_target_updater, "step", "target updates")
+        ph.wrap(p.guard, "watch_losses", "non-finite guard")  # per update: no host sync
+        ph.wrap(p.guard, "check", "non-finite guard")  # per round, as the recipe's loop does
 
     def round(self) -> float:
         """One collector batch and its updates; returns its wall time (s)."""
@@ -148,6 +150,7 @@ class Recipe:
         t_updates = time.perf_counter()
         for i in range(n):
             metrics = self.update(self.parts, self.buffer, self.cfg, with_metrics=i == n - 1)
+        self.parts.guard.check()
         self.phases.add("update (total)", time.perf_counter() - t_updates)
         t_log = time.perf_counter()
         for key, value in metrics.items():
@@ -178,6 +181,7 @@ class Recipe:
                 "SAC forward (excl. estimator)",
                 "SAC optimiser",
                 "target updates",
+                "non-finite guard",
             )
         )
         s["SAC backward and the rest of the update"] = s.pop("update (total)") - inside
