@@ -153,7 +153,8 @@ WRONG_DISCOUNT_FLOOR = 0.10
 # what fewer updates give:
 FLOW_CASES = [
     # 0.060 (0.072, 0.080, 0.043) < 0.10 < 0.14; against μ_0.7 0.27 (0.28, 0.31, 0.27);
-    # 100 updates: 0.17, 250: 0.086 (too close to the tolerance on every seed)
+    # 100 updates: 0.17, 250: 0.086 (too close to the tolerance on every seed). The same flow
+    # trained at γ = 0.7 instead scores 0.22 and, against μ_0.7, 0.071: it fails both
     pytest.param("mle", 0.5, 0.7, 500, None, 0.10, id="mle-0.5"),
     # 0.114 (0.108, 0.125, 0.114); against μ_0.7 0.47 (0.48, 0.49, 0.48); 500 updates: 0.144.
     # The density regression levels off near μ_0.7's 0.14 (0.119 after 2,000 updates of the
@@ -218,13 +219,16 @@ def test_gan_moves_moments_to_the_truth(objective, steps):
     untrained model is 0.63 off and an independent exact sample set 0.022; per-dim spread
     within [0.35, 1.5]x the truth, where a collapsed generator is ~0.1x and an under-trained
     one overshoots (2–3x after 500–1,000 updates). GANs are mode-seeking and under-disperse
-    once trained (0.6–0.85x after 1,500–2,000 updates). These moments alone do
-    not tell γ = 0.5 from 0.7 (exact μ_0.7: mean error 0.15, spread 1.25–1.44x, both inside),
-    so the samples' means must also be nearer μ_0.5's than μ_0.7's (exact μ_0.7 scores 0.15
-    against 0.02 there); measured margins in GAN_CASES. The flow tests above are the tight
-    ones. Budgets: 16 target samples per transition instead of 64 (which ran 3,000 updates)
-    cost about a third as much per update for a similar trajectory (seed 0, mean error: gan
-    at 1,000 updates 0.084 against 0.053 with 64; lsgan at 1,500 0.052 against 0.045).
+    once trained (0.6–0.85x after 1,500–2,000 updates). These moments alone do not tell
+    γ = 0.5 from 0.7 (exact μ_0.7: mean error 0.15, spread 1.25–1.44x, both inside), so the
+    samples' means must also be nearer μ_0.5's than μ_0.7's (exact μ_0.7 scores 0.15 against
+    0.02 there); measured margins in GAN_CASES. The same generator trained at γ = 0.7 instead
+    (gan, 1,000 updates) fails all three: mean error 0.21, against μ_0.7 0.11, spread
+    1.5–2.0x. The flow tests above are the tight ones.
+
+    Budgets: 16 target samples per transition instead of 64 (which ran 3,000 updates) cost
+    about a third as much per update for a similar trajectory (seed 0, mean error: gan at
+    1,000 updates 0.084 against 0.053 with 64; lsgan at 1,500 0.052 against 0.045).
     """
     torch.manual_seed(0)
     model = GANGammaModel(2, 1, hidden_sizes=(64, 64), validate_args=False)
@@ -264,11 +268,12 @@ def test_flow_matching_td2_cfm_learns_the_occupancy_at_gamma_0_9():
     Metric: squared energy distance to exact occupancy samples (16 starts x 400), averaged over
     starts. What it must tell apart: the true γ = 0.8 occupancy is 0.084 away, untrained ~1.3,
     and two independent exact sample sets 2e-5. Tolerance 0.05. Measured (seeded): 0.034 after
-    750 updates (seeds 1, 2, 3: 0.035, 0.038, 0.040); 250 updates: 0.12, 500: 0.048 (0.047–0.048
-    on the other seeds, too close). The old recipe (lr 1e-3, τ = 0.02, batch 256) needed 3,000 updates
-    for 0.037 (1,500: 0.077). The same model is 0.077 (0.080, 0.076, 0.096) from the γ = 0.8
-    truth, asserted above 0.04: an exact γ = 0.9 model scores 0.084 there, an exact γ = 0.8
-    one 0.
+    750 updates (seeds 1, 2, 3: 0.035, 0.038, 0.040); 250 updates: 0.12, 500: 0.048
+    (0.047–0.048 on the other seeds, too close). The old recipe (lr 1e-3, τ = 0.02, batch 256)
+    needed 3,000 updates for 0.037 (1,500: 0.077). The same model is 0.077 (0.080, 0.076,
+    0.096) from the γ = 0.8 truth, asserted above 0.04: an exact γ = 0.9 model scores 0.084
+    there, an exact γ = 0.8 one 0. The same field trained at γ = 0.8 instead scores 0.118 and
+    0.017: it fails both.
     """
     from torchrl_gamma import FlowMatchingGammaModel
 
