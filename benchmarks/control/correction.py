@@ -39,7 +39,7 @@ def correction_stats(run_dir: Path, transitions: int, samples: int, seed: int = 
     from torchrl_gamma.functional import shrinkage_weight
     from torchrl_gamma.recipes.builders import build_parts
     from torchrl_gamma.recipes.checkpoint import load_checkpoint
-    from torchrl_gamma.recipes.config import FINGERPRINT_KEYS
+    from torchrl_gamma.recipes.config import fingerprint
 
     summary = json.loads((run_dir / "summary.json").read_text())
     overrides = [o for o in summary["overrides"] if o != "resume=true"]
@@ -48,8 +48,7 @@ def correction_stats(run_dir: Path, transitions: int, samples: int, seed: int = 
     if cfg.value_target != "gmve" or cfg.gmve.horizon < 1:
         raise SystemExit(f"{run_dir}: not a γ-MVE run (value_target={cfg.value_target})")
     resolved = OmegaConf.to_container(cfg, resolve=True)
-    fingerprint = {k: resolved[k] for k in FINGERPRINT_KEYS}
-    state = load_checkpoint(run_dir / "checkpoints" / "last.pt", fingerprint=fingerprint)
+    state = load_checkpoint(run_dir / "checkpoints" / "last.pt", fingerprint=fingerprint(resolved))
     env = make_env(cfg.env.name, seed=cfg.seed, device="cpu")
     parts = build_parts(cfg, env, torch.device("cpu"))
     buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.replay_buffer.size), batch_size=transitions)
