@@ -50,6 +50,13 @@ ABLATIONS = {
     # ±1 gradients fit a noisy target's median, not the mean Theorem 2 gives
     "sac_l2": ("sac", ["optim.loss_function=l2"]),
     "gmve_l2": ("sac_gmve", ["optim.loss_function=l2"]),
+    # n-step SAC (the model-free control for γ-MVE): the two n the ``nstep`` method chose from
+    # (protocols/nstep_select.yaml, docs/results/control.md)
+    "nstep3": ("sac", ["optim.nstep=3"]),
+    "nstep5": ("sac", ["optim.nstep=5"]),
+    # SAC again beside the methods of a later sweep: wall times compare only runs of one sweep
+    # (``benchmarks.control.methods.WALL_BASELINE``)
+    "sac_wall": ("sac", []),
     "gmve_paper_l2": ("sac_gmve", [*PAPER, "optim.loss_function=l2"]),
     "gmve_oracle_l2": ("sac_gmve", paper("gamma_model=simulator", "optim.loss_function=l2")),
     # the paper's setting, plus the learned-vs-oracle target diagnostic on logged steps
