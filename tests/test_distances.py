@@ -39,16 +39,17 @@ def test_energy_distance_1d_gaussians(mu, s1, s2):
 def test_sliced_wasserstein_isotropic_gaussians(dim, shift, s1, s2):
     """SW2² = |Δμ|²/D + (σ1 - σ2)² for isotropic Gaussians (each projection is 1-D Gaussian).
 
-    n = 20000 and 512 directions: quantile-matching error and direction sampling both well
-    under the 0.05 tolerance (measured < 0.02).
+    n = 5000 and 256 directions: quantile matching and direction sampling together were at
+    most 0.038 from the exact value over these three cases and generator seeds 0-3 (0.045 with
+    20,000 samples and 512 directions, at 30x the time); tolerance 0.05.
     """
     g = torch.Generator().manual_seed(1)
     mu = torch.zeros(dim, dtype=torch.float64)
     mu[0] = shift
-    x = torch.randn(20000, dim, generator=g, dtype=torch.float64) * s1
-    y = torch.randn(20000, dim, generator=g, dtype=torch.float64) * s2 + mu
+    x = torch.randn(5000, dim, generator=g, dtype=torch.float64) * s1
+    y = torch.randn(5000, dim, generator=g, dtype=torch.float64) * s2 + mu
     exact = math.sqrt(shift**2 / dim + (s1 - s2) ** 2)
-    got = float(sliced_wasserstein(x, y, 512, generator=g))
+    got = float(sliced_wasserstein(x, y, 256, generator=g))
     assert got == pytest.approx(exact, abs=0.05)
 
 

@@ -9,12 +9,13 @@ protocol's values, and the script writes the resolved values into its output's `
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import argparse
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import yaml
 
-__all__ = ["load_protocol", "protocol_names"]
+__all__ = ["load_protocol", "protocol_from_argv", "protocol_names"]
 
 ALWAYS = ("description", "results")
 
@@ -55,3 +56,25 @@ def load_protocol(folder: Path, name: str, keys: Iterable[str]) -> dict:
         inherited.pop("description", None)  # a protocol's description is its own
         values = {**inherited, **values}
     return {**values, "name": name}
+
+
+def protocol_from_argv(argv: Sequence[str] | None, folder: Path, keys, default: str) -> dict:
+    """The protocol a command line names: ``--protocol <name>``, or ``--smoke`` (the
+    ``smoke`` protocol), else ``default`` — read before the script's own parser, whose
+    defaults it sets.
+
+    Example:
+        >>> import tempfile
+        >>> folder = Path(tempfile.mkdtemp())
+        >>> _ = (folder / "smoke.yaml").write_text("seeds: [0]\\n")
+        >>> protocol_from_argv(["--smoke", "--out", "x"], folder, ["seeds"], "full")
+        {'seeds': [0], 'name': 'smoke'}
+    """
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--protocol", default=None)
+    pre.add_argument("--smoke", action="store_true")
+    known, _ = pre.parse_known_args(argv)
+    if known.smoke and known.protocol not in (None, "smoke"):
+        raise SystemExit(f"--smoke is the smoke protocol; drop it or --protocol {known.protocol}")
+    name = "smoke" if known.smoke else known.protocol or default
+    return load_protocol(folder, name, keys)

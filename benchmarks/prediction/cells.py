@@ -127,39 +127,45 @@ def model_path(args, env, gamma) -> Path:
     return Path(args.out) / "models" / f"{env}_g{gamma}_{args.label}.pt"
 
 
+def fit_model(env, gamma, args, inputs) -> tuple:
+    """Train one γ-model (``args`` from :func:`model_options`) on the cell's buffer —
+    with ``--converge`` to the validation rule — and return ``(model, curve, info)``
+    (:func:`~benchmarks.prediction.models.train_gamma_model`)."""
+    data = inputs["data"]
+    obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
+    spec = MODELS[args.family]
+    hidden = (16,) if args.tiny else spec.hidden_sizes
+    if is_flow_matching(spec) and args.fm_hidden and not args.tiny:
+        hidden = tuple(int(h) for h in str(args.fm_hidden).split(","))
+    converge = {}
+    if args.converge:
+        converge = dict(
+            evaluate=validation_metrics(inputs, prediction_reward(env), gamma, args.seed),
+            eval_every=args.eval_every,
+            rule=Plateau(patience=args.patience, min_rel=args.min_rel),
+            monitor=args.monitor,
+        )
+    fm = dict(num_steps=args.fm_steps, method=args.fm_method, num_frequencies=args.fm_frequencies)
+    return train_gamma_model(
+        spec, obs_dim, act_dim, data, inputs["actor"], gamma, args.steps, hidden, args.seed,
+        args.tau, fm_options=fm, curriculum_steps=args.curriculum_steps, tau_end=args.tau_end,
+        **converge,
+    )  # fmt: skip
+
+
 def run_model(env, gamma, args, loaded) -> dict:
     """A Ray task: train (or load) one γ-model (``args`` from :func:`model_options`) at one
     (env, γ) and evaluate it on the cell's cached ground truth; returns its per-start rows,
     samples, value map (Pendulum) and, with ``--converge``, its validation curve.
     ``--save-models`` writes the trained module."""
     inputs = cell_inputs(env, gamma, args)
-    actor, data, obs, act = (inputs[k] for k in ("actor", "data", "obs", "act"))
-    obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
+    actor, obs, act = (inputs[k] for k in ("actor", "obs", "act"))
     reward = prediction_reward(env)
     curve, info = [], dict(steps=0, best_step=0, seconds=0.0)
     if args.family in loaded:
         model = torch.load(loaded[args.family], weights_only=False)
     else:
-        spec = MODELS[args.family]
-        hidden = (16,) if args.tiny else spec.hidden_sizes
-        if is_flow_matching(spec) and args.fm_hidden and not args.tiny:
-            hidden = tuple(int(h) for h in str(args.fm_hidden).split(","))
-        converge = {}
-        if args.converge:
-            converge = dict(
-                evaluate=validation_metrics(inputs, reward, gamma, args.seed),
-                eval_every=args.eval_every,
-                rule=Plateau(patience=args.patience, min_rel=args.min_rel),
-                monitor=args.monitor,
-            )
-        fm = dict(
-            num_steps=args.fm_steps, method=args.fm_method, num_frequencies=args.fm_frequencies
-        )
-        model, curve, info = train_gamma_model(
-            spec, obs_dim, act_dim, data, actor, gamma, args.steps, hidden, args.seed, args.tau,
-            fm_options=fm, curriculum_steps=args.curriculum_steps, tau_end=args.tau_end,
-            **converge,
-        )  # fmt: skip
+        model, curve, info = fit_model(env, gamma, args, inputs)
         if args.save_models:
             path = model_path(args, env, gamma)
             path.parent.mkdir(parents=True, exist_ok=True)

@@ -71,7 +71,7 @@ os.environ.setdefault("RL_WARNINGS", "False")  # target updates are GammaModelTr
 from benchmarks import ROOT  # noqa: E402
 from benchmarks.common.csvio import write_csv  # noqa: E402
 from benchmarks.common.meta import write_meta  # noqa: E402
-from benchmarks.common.protocols import load_protocol, protocol_names  # noqa: E402
+from benchmarks.common.protocols import protocol_from_argv, protocol_names  # noqa: E402
 from benchmarks.common.runner import add_runner_arguments, ray_session, run_tasks  # noqa: E402
 from benchmarks.prediction.cells import (  # noqa: E402
     floor_cell,
@@ -112,14 +112,7 @@ KEYS = (
 
 def protocol_of(argv) -> dict:
     """The protocol the command line names (``--protocol``; ``--smoke``: the smoke one)."""
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--protocol", default=None)
-    pre.add_argument("--smoke", action="store_true")
-    known, _ = pre.parse_known_args(argv)
-    if known.smoke and known.protocol not in (None, "smoke"):
-        raise SystemExit(f"--smoke is the smoke protocol; drop it or --protocol {known.protocol}")
-    name = "smoke" if known.smoke else known.protocol or DEFAULT_PROTOCOL
-    return load_protocol(PROTOCOLS, name, KEYS)
+    return protocol_from_argv(argv, PROTOCOLS, KEYS, DEFAULT_PROTOCOL)
 
 
 def as_flag_value(value):

@@ -1,0 +1,195 @@
+"""The reward transfer benchmark's Ray tasks, one file of results each (so that a killed run
+resumes where it stopped): a γ-model trained without rewards, its values for every reward,
+and the per-reward critics trained for the same rewards on the same data.
+
+Every task takes the prediction benchmark's resolved options (``pargs``: the policy, its
+buffer, the start pairs and their cached ground truth, the γ-models' training rule) and this
+benchmark's (``args``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import torch
+from torchrl.modules import MLP
+
+from benchmarks.prediction.cells import cell_inputs, fit_model, model_options
+from benchmarks.transfer.critics import GroupedMLP, fit_q, seconds_per_update
+from benchmarks.transfer.rewards import reward_family
+from benchmarks.transfer.values import relative_mse, true_values
+from torchrl_gamma import GammaModelValue
+
+__all__ = [
+    "critic_budgets",
+    "evaluate_critics",
+    "evaluate_gamma_model",
+    "prepare_cell",
+    "train_gamma_model",
+]
+
+
+def _path(args, *parts) -> Path:
+    return Path(args.out).joinpath(*parts)
+
+
+def _done(path: Path):
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _write(path: Path, value) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(value, indent=1))
+    os.replace(tmp, path)
+
+
+def _truth(inputs, rewards, gamma, seed):
+    """The Monte-Carlo values ``(Q, se²)`` ``[starts, 1 + K]`` of the cell's reported starts."""
+    return true_values(
+        rewards, inputs["actor"], inputs["obs"], inputs["act"], inputs["truth"], gamma, seed
+    )
+
+
+def prepare_cell(env, gamma, pargs) -> None:
+    """A Ray task: the cell's Monte-Carlo ground truth (reported and validation starts) into
+    the prediction benchmark's cache, once, before the tasks that read it."""
+    torch.set_num_threads(1)
+    cell_inputs(env, gamma, pargs)
+
+
+def train_gamma_model(env, gamma, label, pargs, args) -> dict:
+    """A Ray task: one γ-model (a prediction-benchmark label) trained by generative TD on the
+    policy's buffer — no reward anywhere — to the prediction benchmark's convergence rule;
+    saved to ``<out>/models/``. Returns ``{train_s, steps, best_step}``."""
+    info_path = _path(args, "models", f"{env}_g{gamma}_{label}.json")
+    if (found := _done(info_path)) is not None:
+        return found
+    torch.set_num_threads(1)
+    options = model_options(pargs, label)
+    model, _, info = fit_model(env, gamma, options, cell_inputs(env, gamma, pargs))
+    model_file = info_path.with_suffix(".pt")
+    model_file.parent.mkdir(parents=True, exist_ok=True)
+    tmp = model_file.with_name(f"{model_file.name}.{os.getpid()}.tmp")
+    torch.save(model, tmp)
+    os.replace(tmp, model_file)  # the model before its record: a record means a whole model
+    result = dict(train_s=info["seconds"], steps=info["steps"], best_step=info["best_step"])
+    _write(info_path, result)
+    return result
+
+
+def evaluate_gamma_model(env, gamma, label, pargs, args) -> dict:
+    """A Ray task: the saved γ-model's values for all 1 + K rewards at the reported starts
+    (:class:`~torchrl_gamma.GammaModelValue`, one sampling pass), their relative MSE against
+    the Monte-Carlo truth, and the seconds one pass takes for all rewards and for one."""
+    path = _path(args, "cells", f"{env}_g{gamma}_{label}.json")
+    if (found := _done(path)) is not None:
+        return found
+    torch.set_num_threads(1)
+    inputs = cell_inputs(env, gamma, pargs)
+    rewards = reward_family(env, args.num_goals, args.goal_seed)
+    q, se2 = _truth(inputs, rewards, gamma, args.seed)
+    model = torch.load(_path(args, "models", f"{env}_g{gamma}_{label}.pt"), weights_only=False)
+    model.eval()
+    own_only = reward_family(env, 0, args.goal_seed)  # the env's reward alone: one column
+
+    def values(reward_network):
+        value = GammaModelValue(
+            model, inputs["actor"], reward_network, model_gamma=gamma,
+            num_samples=args.model_samples,
+        )  # fmt: skip
+        torch.manual_seed(args.seed)
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            out = value.action_value(inputs["obs"], inputs["act"])
+        return out, time.perf_counter() - t0
+
+    values(own_only)  # warm-up: first calls pay for allocations
+    one = min(values(own_only)[1] for _ in range(args.eval_repeats))
+    timed = [values(rewards) for _ in range(args.eval_repeats)]
+    estimate, eval_s = timed[0][0], min(t for _, t in timed)
+    result = dict(
+        rel_mse=relative_mse(estimate, q).tolist(),
+        floor=(se2.mean(0) / q.var(0, unbiased=False)).tolist(),
+        eval_s=eval_s,
+        eval_one_s=one,
+    )
+    _write(path, result)
+    return result
+
+
+def critic_budgets(train_s: float, seconds_per_critic_update: float, ks) -> dict:
+    """``{K: updates}``: the updates each of K per-reward critics gets when they share the
+    γ-model's training time ``train_s`` equally (K = 1: the whole time each).
+
+    Example:
+        >>> critic_budgets(10.0, 0.01, [1, 4])
+        {1: 1000, 4: 250}
+    """
+    return {int(k): int(train_s / (k * seconds_per_critic_update)) for k in ks}
+
+
+def evaluate_critics(env, gamma, kind, pargs, args, reference: dict) -> dict:
+    """A Ray task: critics for all 1 + K rewards, trained by fitted Q-evaluation on the
+    policy's buffer with the budget of the γ-model's training time ``reference["train_s"]``.
+
+    ``kind="separate"``: one independent critic per reward (a :class:`GroupedMLP`), scored at
+    the update counts of :func:`critic_budgets` for every K of ``args.ks`` (K = 1 + K held-out
+    is equal total compute, K = 1 the whole time each). ``kind="multihead"``: one network with
+    a head per reward, trained for the whole time (it knows every reward in advance).
+    """
+    path = _path(args, "cells", f"{env}_g{gamma}_critics_{kind}.json")
+    if (found := _done(path)) is not None:
+        return found
+    torch.set_num_threads(1)
+    inputs = cell_inputs(env, gamma, pargs)
+    data, actor = inputs["data"], inputs["actor"]
+    rewards = reward_family(env, args.num_goals, args.goal_seed)
+    q, _ = _truth(inputs, rewards, gamma, args.seed)
+    with torch.no_grad():
+        columns = rewards(data.select("observation", "action").clone())["reward"]
+    n_rewards, in_features = (
+        columns.shape[-1],
+        data["observation"].shape[-1] + data["action"].shape[-1],
+    )
+    hidden = [int(h) for h in args.critic_hidden.split(",")]
+
+    def make(width: int):
+        if kind == "multihead":
+            return MLP(in_features=in_features, out_features=width, num_cells=hidden)
+        return GroupedMLP(width, in_features, hidden)
+
+    options = dict(batch_size=args.critic_batch, lr=args.critic_lr, tau=args.critic_tau)
+    # the unit of the budget: one critic's update (for the multihead, its own update)
+    one = seconds_per_update(
+        lambda: make(n_rewards if kind == "multihead" else 1), actor, data,
+        columns[:, :n_rewards if kind == "multihead" else 1], gamma, **options,
+    )  # fmt: skip
+    ks = [1] if kind == "multihead" else args.ks
+    budgets = critic_budgets(reference["train_s"], one, ks)
+    if args.critic_max_updates:
+        budgets = {k: min(u, args.critic_max_updates) for k, u in budgets.items()}
+    inputs_at_starts = torch.cat([inputs["obs"], inputs["act"]], -1)
+    torch.manual_seed(args.seed)
+    critic = make(n_rewards)
+    scores, elapsed = fit_q(
+        critic, actor, data, columns, gamma, milestones=budgets.values(),
+        evaluate=lambda critic: relative_mse(critic(inputs_at_starts), q).tolist(),
+        seed=args.seed, **options,
+    )  # fmt: skip
+    with torch.no_grad():
+        t0 = time.perf_counter()
+        critic(inputs_at_starts)
+        eval_s = time.perf_counter() - t0
+    result = dict(
+        eval_s=eval_s,
+        seconds_per_update=one,
+        budgets={str(k): u for k, u in budgets.items()},
+        rel_mse={str(k): scores[u] for k, u in budgets.items()},
+        wall_s={str(k): elapsed[u] for k, u in budgets.items()},
+    )
+    _write(path, result)
+    return result

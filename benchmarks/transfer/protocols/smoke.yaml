@@ -1,0 +1,13 @@
+# Tiny everything (the prediction benchmark's smoke protocol underneath): seconds, for tests.
+description: Pendulum at gamma 0.5, 3 held-out rewards, tiny models and critics
+base: heldout
+envs: [pendulum]
+gammas: [0.5]
+prediction_protocol: smoke
+num_goals: 3
+model_samples: 16
+eval_repeats: 1
+ks: [1, 4]
+critic_hidden: "16"
+critic_batch: 32
+critic_max_updates: 50

@@ -1,0 +1,180 @@
+"""Reward transfer: one γ-model's values for many rewards, against per-reward critics.
+
+A γ-model μ(·|s, a; γ) of a policy π is trained once, without rewards; the policy's value for
+any reward is then an average over its samples (:class:`torchrl_gamma.GammaModelValue`). This
+benchmark asks what that buys against the obvious alternative, one TD critic per reward, on
+rewards that neither saw in training: for the prediction benchmark's SAC policies (Pendulum,
+Acrobot, Reacher) at each γ, K held-out goal rewards (:mod:`benchmarks.transfer.rewards`) plus
+the env's own reward, scored against Monte-Carlo values at the prediction benchmark's reported
+start pairs (:mod:`benchmarks.transfer.values`). Results: ``docs/results/reward_transfer.md``.
+
+Methods (the ``method`` column):
+
+- ``gamma_model_fm``, ``gamma_model_flow``: the flow-matching field and the spline flow of the
+  prediction benchmark (its labels ``--fm-model``, ``--flow-model``), trained to its
+  convergence rule on the policy's buffer (:mod:`benchmarks.prediction.models`), then one
+  sampling pass of ``--model-samples`` rollouts per start for all rewards;
+- ``critic_equal_total``: one fitted-Q critic per reward (:mod:`benchmarks.transfer.critics`)
+  on the same buffer, each given the γ-model's training time divided by the number of rewards
+  (the budget in updates, at the measured cost of one critic's update);
+- ``critic_equal_each``: the same critics given the γ-model's whole training time each;
+- ``critic_multihead`` (``--multihead``): one network with a head per reward, the γ-model's
+  training time in all: it needs every reward before training, so it is an upper reference.
+
+The critics' budget is the flow-matching γ-model's training time (``--budget-model``).
+Runs are Ray tasks (:mod:`benchmarks.common.runner`); each writes its result under
+``<out>/models`` or ``<out>/cells``, so a killed run resumes where it stopped. Outputs:
+``table.csv`` (one row per env, γ, method), ``per_reward.csv``, ``vs_k.csv`` (held-out error
+of critics sharing the budget K ways), ``error_vs_k.png``, ``table.md`` and ``meta.json``.
+
+    python -m benchmarks.transfer.reward_transfer                # the default protocol
+    python -m benchmarks.transfer.reward_transfer --envs pendulum --gammas 0.95
+    python -m benchmarks.transfer.reward_transfer --smoke        # tiny (tests)
+    python -m benchmarks.transfer.reward_transfer --analyse-only # tables from <out>
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("RL_WARNINGS", "False")  # target updates are GammaModelTrainer's
+
+from benchmarks import ROOT  # noqa: E402
+from benchmarks.common.meta import write_meta  # noqa: E402
+from benchmarks.common.protocols import protocol_from_argv, protocol_names  # noqa: E402
+from benchmarks.common.runner import add_runner_arguments, ray_session, run_tasks  # noqa: E402
+from benchmarks.prediction import quality  # noqa: E402
+from benchmarks.prediction.cells import policy_dir  # noqa: E402
+from benchmarks.prediction.truth import load_policy  # noqa: E402
+from benchmarks.transfer.cells import (  # noqa: E402
+    evaluate_critics,
+    evaluate_gamma_model,
+    prepare_cell,
+    train_gamma_model,
+)
+from benchmarks.transfer.rewards import FEATURES  # noqa: E402
+from benchmarks.transfer.tables import write_tables  # noqa: E402
+
+PROTOCOLS = Path(__file__).resolve().parent / "protocols"
+DEFAULT_PROTOCOL = "heldout"
+KEYS = (
+    "envs", "gammas", "fm_model", "flow_model", "budget_model", "prediction_protocol",
+    "num_goals", "goal_seed", "model_samples", "eval_repeats", "ks", "multihead",
+    "critic_hidden", "critic_batch", "critic_lr", "critic_tau", "critic_max_updates", "seed",
+)  # fmt: skip
+
+
+def protocol_of(argv) -> dict:
+    """The protocol the command line names (``--protocol``; ``--smoke``: the smoke one)."""
+    return protocol_from_argv(argv, PROTOCOLS, KEYS, DEFAULT_PROTOCOL)
+
+
+def parser_for(protocol: dict) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.transfer.reward_transfer", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument(
+        "--protocol", default=protocol["name"],
+        help=f"one of {protocol_names(PROTOCOLS)} (benchmarks/transfer/protocols/)",
+    )  # fmt: skip
+    parser.add_argument("--smoke", action="store_true", help="the smoke protocol")
+    parser.add_argument("--envs", help=f"comma list of {sorted(FEATURES)}")
+    parser.add_argument("--gammas", help="comma list of discounts")
+    parser.add_argument("--fm-model", help="the prediction benchmark's flow-matching label")
+    parser.add_argument("--flow-model", help="the prediction benchmark's spline-flow label")
+    parser.add_argument("--budget-model", choices=("fm", "flow"), help="the critics' budget")
+    parser.add_argument(
+        "--prediction-protocol",
+        help="the prediction benchmark's protocol for the policy, starts, ground truth and "
+        "γ-model training (benchmarks/prediction/protocols/)",
+    )
+    parser.add_argument("--num-goals", type=int, help="held-out goal rewards K per env")
+    parser.add_argument("--goal-seed", type=int, help="the seed the goals are drawn with")
+    parser.add_argument("--model-samples", type=int, help="γ-model rollouts per start")
+    parser.add_argument("--eval-repeats", type=int, help="timed evaluations (the fastest)")
+    parser.add_argument("--ks", help="comma list: critics sharing the budget K ways")
+    parser.add_argument("--multihead", action=argparse.BooleanOptionalAction)
+    parser.add_argument("--critic-hidden", help="critic MLP widths, comma list")
+    parser.add_argument("--critic-batch", type=int)
+    parser.add_argument("--critic-lr", type=float)
+    parser.add_argument("--critic-tau", type=float, help="target critics' Polyak rate")
+    parser.add_argument(
+        "--critic-max-updates", type=int, help="cap on a critic's updates (0: none)"
+    )
+    parser.add_argument("--seed", type=int)
+    add_runner_arguments(parser)
+    parser.add_argument("--out", default=None, help="default results/transfer/<protocol>")
+    parser.add_argument("--analyse-only", action="store_true", help="tables from <out>")
+    defaults = {k: v for k, v in protocol.items() if k in KEYS}
+    parser.set_defaults(**{k: quality.as_flag_value(v) for k, v in defaults.items()})
+    return parser
+
+
+def prediction_args(args, out: Path) -> argparse.Namespace:
+    """The prediction benchmark's options under ``args.prediction_protocol`` (its policy,
+    starts, ground truth and γ-model training rule), with a tiny protocol's policy and cache
+    kept inside ``out``."""
+    name = args.prediction_protocol
+    pargs = quality.parser_for(quality.protocol_of(["--protocol", name])).parse_args(
+        ["--protocol", name]
+    )
+    pargs.seed = args.seed
+    if pargs.tiny:
+        pargs.policy_dir = str(out / "policies" / "{env}")
+        pargs.cache = str(out / "ground_truth")
+    return pargs
+
+
+def main(argv=None):
+    protocol = protocol_of(argv)
+    args = parser_for(protocol).parse_args(argv)
+    out = Path(args.out or ROOT / "results" / "transfer" / protocol["name"])
+    args.out = str(out)
+    envs, gammas = args.envs.split(","), [float(g) for g in args.gammas.split(",")]
+    args.ks = [int(k) for k in str(args.ks).split(",")]
+    for env in envs:
+        if env not in FEATURES:
+            raise SystemExit(f"unknown env {env!r}; choose from {sorted(FEATURES)}")
+    if any(k < 1 for k in args.ks):
+        raise SystemExit(f"--ks must be integers >= 1, got {args.ks}")
+    pargs = prediction_args(args, out)
+    labels = {"gamma_model_fm": args.fm_model, "gamma_model_flow": args.flow_model}
+    cells = [(env, g) for env in envs for g in gammas]
+    write_meta(out, module="benchmarks.transfer.reward_transfer", argv=argv,
+               protocol=protocol["name"], config=dict(vars(args), labels=labels))  # fmt: skip
+    t0 = time.perf_counter()
+    if not args.analyse_only:
+        for env in envs:  # each policy once, before the workers
+            load_policy(env, policy_dir(pargs, env), pargs.policy_frames, pargs.tiny)
+        with ray_session(workers=args.workers, address=args.address):
+            for _ in run_tasks(prepare_cell, [(*cell, pargs) for cell in cells]):
+                pass
+            jobs = [(*cell, label, pargs, args) for cell in cells for label in labels.values()]
+            trained = {job[:3]: r for job, r in run_tasks(train_gamma_model, jobs)}
+            budget = labels[f"gamma_model_{args.budget_model}"]
+            kinds = ["separate", *(["multihead"] if args.multihead else [])]
+            jobs = [(evaluate_critics, (*cell, kind, pargs, args, trained[(*cell, budget)]))
+                    for cell in cells for kind in kinds]  # fmt: skip
+            jobs += [(evaluate_gamma_model, (*cell, label, pargs, args))
+                     for cell in cells for label in labels.values()]  # fmt: skip
+            for (fn, job), _ in run_tasks(_call, jobs):
+                print(f"[{time.perf_counter() - t0:6.0f} s] {fn.__name__} {job[:3]}", flush=True)
+    table = write_tables(out, cells, labels, args)
+    for row in table:
+        print(
+            f"{row['env']:9s} γ={row['gamma']:<5} {row['method']:20s} held-out median rel. MSE "
+            f"{row['median_rel_mse']:8.3f} [{row['iqr_lo']:.3f}, {row['iqr_hi']:.3f}]  train "
+            f"{row['train_s']:7.0f} s  eval {row['eval_s']:.3f} s"
+        )
+    print(f"wrote {out} in {time.perf_counter() - t0:.0f} s")
+
+
+def _call(fn, job):
+    return fn(*job)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,131 @@
+"""The reward transfer benchmark's tables and figure, from the results its tasks wrote."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.common.csvio import write_csv
+
+__all__ = ["summary_row", "write_tables"]
+
+CRITIC_METHODS = ("critic_equal_total", "critic_equal_each")
+
+
+def summary_row(rel_mse, **fields) -> dict:
+    """One table row: the held-out rewards' (columns 1..K of ``rel_mse``) median and
+    quartiles of the relative value MSE, the env reward's (column 0), and ``fields``.
+
+    Example:
+        >>> row = summary_row([0.5, 0.1, 0.2, 0.3, 0.4], method="m")
+        >>> row["method"], row["rewards"], row["median_rel_mse"], row["own_rel_mse"]
+        ('m', 4, 0.25, 0.5)
+    """
+    values = np.asarray(rel_mse, dtype=float)
+    held_out = values[1:][np.isfinite(values[1:])]
+    lo, med, hi = np.percentile(held_out, [25, 50, 75]) if held_out.size else (np.nan,) * 3
+    return dict(
+        fields,
+        rewards=int(values.size - 1),
+        median_rel_mse=float(med),
+        iqr_lo=float(lo),
+        iqr_hi=float(hi),
+        own_rel_mse=float(values[0]),
+        undefined=int(values.size - 1 - held_out.size),
+    )
+
+
+def _read(path: Path):
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def write_tables(out: Path, cells, labels: dict, args) -> list[dict]:
+    """``table.csv``/``table.md`` (env, γ, method), ``per_reward.csv`` and ``vs_k.csv`` from
+    ``<out>/models`` and ``<out>/cells``; cells not finished yet are left out."""
+    out = Path(out)
+    table, per_reward, vs_k = [], [], []
+    for env, gamma in cells:
+        cell = dict(env=env, gamma=gamma)
+        trained = {
+            m: _read(out / "models" / f"{env}_g{gamma}_{lab}.json") for m, lab in labels.items()
+        }
+        for method, label in labels.items():
+            result = _read(out / "cells" / f"{env}_g{gamma}_{label}.json")
+            if result is None or trained[method] is None:
+                continue
+            fields = dict(cell, method=method, model=label, train_s=trained[method]["train_s"],
+                          eval_s=result["eval_s"], eval_one_s=result["eval_one_s"],
+                          updates=trained[method]["best_step"])  # fmt: skip
+            row = summary_row(result["rel_mse"], **fields)
+            row["floor_median"] = float(np.nanmedian(result["floor"][1:]))
+            table.append(row)
+            per_reward += _per_reward(cell, method, result["rel_mse"], result["floor"])
+            vs_k += [dict(cell, method=method, k=k, **_stats(result["rel_mse"])) for k in args.ks]
+        separate = _read(out / "cells" / f"{env}_g{gamma}_critics_separate.json")
+        if separate is not None:
+            n = len(next(iter(separate["rel_mse"].values())))
+            named = {CRITIC_METHODS[0]: str(n), CRITIC_METHODS[1]: "1"}
+            for method, k in named.items():
+                if k not in separate["rel_mse"]:
+                    continue
+                critics = n  # every reward has a critic of its own
+                fields = dict(
+                    cell, method=method, model="critic", eval_s=separate["eval_s"],
+                    updates=separate["budgets"][k],
+                    train_s=separate["budgets"][k] * separate["seconds_per_update"] * critics,
+                    train_wall_s=separate["wall_s"][k],
+                )  # fmt: skip
+                table.append(summary_row(separate["rel_mse"][k], **fields))
+                per_reward += _per_reward(cell, method, separate["rel_mse"][k])
+            for k, rel in separate["rel_mse"].items():
+                vs_k.append(dict(cell, method="critic", k=int(k), **_stats(rel)))
+        multihead = _read(out / "cells" / f"{env}_g{gamma}_critics_multihead.json")
+        if multihead is not None:
+            fields = dict(
+                cell, method="critic_multihead", model="critic", eval_s=multihead["eval_s"],
+                updates=multihead["budgets"]["1"],
+                train_s=multihead["budgets"]["1"] * multihead["seconds_per_update"],
+                train_wall_s=multihead["wall_s"]["1"],
+            )  # fmt: skip
+            table.append(summary_row(multihead["rel_mse"]["1"], **fields))
+            per_reward += _per_reward(cell, "critic_multihead", multihead["rel_mse"]["1"])
+    if table:
+        write_csv(out / "table.csv", table)
+        write_csv(out / "per_reward.csv", per_reward)
+        write_csv(out / "vs_k.csv", vs_k)
+        (out / "table.md").write_text(_markdown(table))
+        from benchmarks.transfer.plots import plot_vs_k
+
+        plot_vs_k(vs_k, out / "error_vs_k.png")
+    return table
+
+
+def _stats(rel_mse) -> dict:
+    row = summary_row(rel_mse)
+    return {k: row[k] for k in ("median_rel_mse", "iqr_lo", "iqr_hi")}
+
+
+def _per_reward(cell, method, rel_mse, floor=None) -> list[dict]:
+    rows = []
+    for i, value in enumerate(rel_mse):
+        row = dict(cell, method=method, reward="env" if i == 0 else f"goal{i - 1}", rel_mse=value)
+        if floor is not None:
+            row["floor"] = floor[i]
+        rows.append(row)
+    return rows
+
+
+def _markdown(table) -> str:
+    head = (
+        "| env | γ | method | held-out median rel. MSE [IQR] | env reward rel. MSE "
+        "| train s | eval s |\n|---|---|---|---|---|---|---|\n"
+    )
+    lines = [
+        f"| {r['env']} | {r['gamma']} | {r['method']} | {r['median_rel_mse']:.3f} "
+        f"[{r['iqr_lo']:.3f}, {r['iqr_hi']:.3f}] | {r['own_rel_mse']:.3f} | "
+        f"{r['train_s']:.0f} | {r['eval_s']:.3f} |"
+        for r in table
+    ]
+    return head + "\n".join(lines) + "\n"
