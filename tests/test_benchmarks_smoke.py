@@ -176,14 +176,22 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
     sac = plan_run(evidence, "acrobot", "sac", 1, 10_000, tmp_path)
     assert sac.config == "sac"
     assert not any("gamma_model" in o or "warmup" in o for o in sac.overrides)
-    # the extensions are the evidence protocol on one env with a longer budget
+    # n-step SAC is the SAC recipe with 5-step targets; SAC runs again on seed 0 of each env
+    nstep = plan_run(evidence, "acrobot", "nstep", 1, 10_000, tmp_path)
+    assert nstep.config == "sac" and "optim.nstep=5" in nstep.overrides
+    assert evidence["methods"] == ["sac", "mve", "gmve", "nstep"]
+    assert evidence["wall_runs"] == {"sac_wall": [0]}
+    # the extensions are the evidence protocol on one env with a longer budget, for the
+    # methods of the 10,000-step sweep they extend
     for name, env, frames in [("evidence_mc30k", "mountaincar", 30_000),
                               ("evidence_acrobot20k", "acrobot", 20_000)]:  # fmt: skip
         longer = compare.load(name)
         assert longer["envs"] == [env] and longer["frames"] == frames
-        assert {k: v for k, v in longer.items() if k not in ("envs", "frames", "name",
-                "description")} == {k: v for k, v in evidence.items() if k not in ("envs",
-                "frames", "name", "description")}  # fmt: skip
+        assert longer["methods"] == ["sac", "mve", "gmve"] and longer["wall_runs"] == {}
+        own = ("envs", "frames", "name", "description", "methods", "wall_runs")
+        assert {k: v for k, v in longer.items() if k not in own} == {
+            k: v for k, v in evidence.items() if k not in own
+        }
 
 
 def test_protocols_name_the_fix_when_they_are_wrong(tmp_path):

@@ -2,7 +2,8 @@
 
 Outputs in ``<out>``: ``curves.csv`` (every evaluation of every seed), ``table.csv`` / ``table.md``
 (final return, area under the curve, steps to the env's threshold, 95 % bootstrap intervals
-over seeds; ``wall_s``: mean wall time of the runs that were not resumed), ``runs.csv`` (each
+over seeds; ``wall_s``: mean wall time of the runs that were not resumed, ``wall_vs_base``: its
+ratio to that of the SAC runs of the method's own sweep, ``wall_base``), ``runs.csv`` (each
 run's frames, wall time and the frame it resumed from) and ``curves.png`` (mean and bootstrap
 band per method, one panel per env); for the ablations that log scalars
 (:data:`~benchmarks.control.ablations.LOGGED`), ``<name>.csv`` and ``<name>.png``.
@@ -26,6 +27,7 @@ from benchmarks.common.stats import (
     steps_to_threshold,
 )
 from benchmarks.control.ablations import LOGGED
+from benchmarks.control.methods import wall_baseline
 from benchmarks.control.runs import ENVS, read_curve
 
 
@@ -111,8 +113,11 @@ def interval(name: str, estimate) -> dict:
     return {name: point, f"{name}_lo": low, f"{name}_hi": high}
 
 
-def table_row(env: str, method: str, found: Found, base: Found | None, baseline: str) -> dict:
-    """One row of ``table.csv`` (see :func:`analyse`)."""
+def table_row(
+    env: str, method: str, found: Found, base: Found | None, baseline: str, wall: Found | None
+) -> dict:
+    """One row of ``table.csv`` (see :func:`analyse`); ``wall``: the runs of the SAC label
+    of ``method``'s sweep (:func:`~benchmarks.control.methods.wall_baseline`)."""
     threshold, on_goal = ENVS[env]["threshold"], ENVS[env].get("goal", False)
     frames, curves = found.frames, found.curves
     final = bootstrap_ci(curves[:, -1])
@@ -145,7 +150,16 @@ def table_row(env: str, method: str, found: Found, base: Found | None, baseline:
         # machine is the sweep's to say), and how many those were
         wall_s=float(np.mean(found.walls)) if found.walls else np.nan,
         wall_s_runs=len(found.walls),
+        # ... against the SAC runs of the same sweep
+        wall_base=wall_baseline(method),
+        wall_vs_base=_wall_ratio(found, wall),
     )
+
+
+def _wall_ratio(found: Found, wall: Found | None) -> float:
+    if wall is None or not found.walls or not wall.walls:
+        return np.nan
+    return float(np.mean(found.walls) / np.mean(wall.walls))
 
 
 def analyse(
@@ -172,11 +186,15 @@ def analyse(
     for ax, env in zip(axes[0], envs, strict=True):
         found = {m: collect(runs, env, m, seeds, rows, run_rows) for m in methods}
         found = {m: f for m, f in found.items() if f is not None}
+        walls = {b: found.get(b) for b in {wall_baseline(m) for m in found}}
+        for b in [b for b, f in walls.items() if f is None]:  # not a method: not in the rows
+            walls[b] = collect(runs, env, b, seeds, [], [])
         for method, f in found.items():
             mean, lo, hi = bootstrap_ci(f.curves)
             ax.plot(f.frames, mean, label=f"{method} ({len(f.curves)} seeds)")
             ax.fill_between(f.frames, lo, hi, alpha=0.2)
-            table.append(table_row(env, method, f, found.get(baseline), baseline))
+            base, wall = found.get(baseline), walls[wall_baseline(method)]
+            table.append(table_row(env, method, f, base, baseline, wall))
         if not ENVS[env].get("goal", False):
             ax.axhline(ENVS[env]["threshold"], color="grey", lw=0.8, ls=":")
         ax.set_title(env)

@@ -49,7 +49,7 @@ PROTOCOLS = Path(__file__).resolve().parent / "protocols"
 # the evidence protocol: the table of docs/results/control.md
 DEFAULT_PROTOCOL = "evidence"
 LISTS = ("envs", "methods", "sweep", "seeds")  # protocol lists that are comma lists as flags
-KEYS = (*LISTS, "sweep_env", "frames", "overrides", "env_overrides", "last_overrides")
+KEYS = (*LISTS, "sweep_env", "frames", "overrides", "env_overrides", "last_overrides", "wall_runs")
 
 
 def load(name: str) -> dict:
@@ -59,7 +59,7 @@ def load(name: str) -> dict:
     missing = [k for k in ("envs", "methods", "seeds", "frames") if k not in protocol]
     if missing:
         raise SystemExit(f"protocol {name!r} must set {missing}")
-    optional = dict(sweep=[], sweep_env="pendulum", overrides=[], env_overrides={})
+    optional = dict(sweep=[], sweep_env="pendulum", overrides=[], env_overrides={}, wall_runs={})
     return {**optional, "last_overrides": [], **protocol}
 
 
@@ -133,7 +133,9 @@ def main(argv=None):
     envs, methods = args.envs.split(","), args.methods.split(",")
     sweep = [m for m in args.sweep.split(",") if m]
     seeds = [int(s) for s in args.seeds.split(",")]
-    for name in [*methods, *sweep]:
+    # SAC again on a few seeds beside later methods, for same-sweep wall times (every env)
+    wall_runs = {m: [int(s) for s in ss] for m, ss in protocol["wall_runs"].items()}
+    for name in [*methods, *sweep, *wall_runs]:
         if name not in ALL_METHODS:
             raise SystemExit(f"unknown method {name!r}; choose from {sorted(ALL_METHODS)}")
     for env in envs:
@@ -144,7 +146,12 @@ def main(argv=None):
     runs = Path(args.runs) if args.runs else out / "runs"
     # Main methods for every seed first, then the sweep, seed by seed: a run cut short by the
     # clock leaves whole seeds of the main comparison.
-    plan = [(seed, env, method) for seed in seeds for env in envs for method in methods]
+    plan = [
+        (seed, env, method)
+        for seed in seeds
+        for env in envs
+        for method in [*methods, *(m for m, ss in wall_runs.items() if seed in ss)]
+    ]
     if args.sweep_env in envs:
         plan += [(seed, args.sweep_env, method) for seed in seeds for method in sweep]
     todo = []
@@ -161,7 +168,7 @@ def main(argv=None):
                     flush=True,
                 )
             todo.append(run)
-    ran = [*methods, *[m for m in sweep if args.sweep_env in envs]]
+    ran = [*methods, *wall_runs, *[m for m in sweep if args.sweep_env in envs]]
     resolved = dict(protocol, envs=envs, methods=methods, sweep=sweep, sweep_env=args.sweep_env)
     resolved.update(seeds=seeds, frames=budgets, runs=str(runs))
     # what each label ran with, per env: every override but env, seed, budget and run_dir
@@ -169,7 +176,7 @@ def main(argv=None):
         env: {
             m: [f"config={ALL_METHODS[m][0]}", *method_overrides(protocol, env, m)]
             for m in ran
-            if env == args.sweep_env or m in methods
+            if env == args.sweep_env or m not in sweep
         }
         for env in envs
     }

@@ -33,4 +33,17 @@ METHODS = {
     # the recipe's defaults: model γ 0.8, γ̃ 0.99, H = 1, STEVE's weights over M = 4 rollouts
     "gmve": ("sac_gmve", []),
     "gmve_paper": ("sac_gmve", PAPER),  # the paper's setting: H-step value, M = 1
+    # the model-free control for γ-MVE: SAC with n-step targets; n = 5 chosen over n = 3 on
+    # Pendulum and Acrobot (protocols/nstep_select.yaml, docs/results/control.md)
+    "nstep": ("sac", ["optim.nstep=5"]),
 }
+
+# Wall time compares only runs of one sweep (the machine, what ran beside): each method's
+# ``wall_s`` is set against that of the SAC runs of its own sweep. The first evidence sweep ran
+# sac, mve and gmve together; later methods ran beside ``sac_wall`` (SAC again, a seed per env).
+WALL_BASELINE = {"nstep": "sac_wall", "sac_wall": "sac_wall"}
+
+
+def wall_baseline(method: str) -> str:
+    """The SAC label whose runs ``method``'s wall time is compared with (default ``sac``)."""
+    return WALL_BASELINE.get(method, "sac")

@@ -8,6 +8,9 @@ description: >-
   updates; the sweep methods on Pendulum
 results: docs/ablations.md
 base: evidence
+# the archived tables' methods, not the ones the evidence protocol gained later
+methods: [sac, mve, gmve]
+wall_runs: {}
 sweep: [gmve_g0.5, gmve_h3, gmve_fm]
 seeds: [0, 1, 2]
 frames: {pendulum: 6000, mountaincar: 4000, acrobot: 4000, reacher: 4000}

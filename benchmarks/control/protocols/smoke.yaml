@@ -4,6 +4,7 @@ base: evidence
 envs: [pendulum]
 methods: [sac, gmve]
 seeds: [0, 1]
+wall_runs: {}
 frames: 300
 last_overrides:
   - collector.init_random_frames=100
