@@ -114,6 +114,8 @@ def evaluate_gamma_model(env, gamma, label, pargs, args) -> dict:
     result = dict(
         rel_mse=relative_mse(estimate, q).tolist(),
         floor=(se2.mean(0) / q.var(0, unbiased=False)).tolist(),
+        true_mean=q.mean(0).tolist(),  # the values' level and spread over the starts, per
+        true_std=q.std(0, unbiased=False).tolist(),  # reward (a small spread: a hard rel. MSE)
         eval_s=eval_s,
         eval_one_s=one,
     )

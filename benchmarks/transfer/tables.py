@@ -61,7 +61,8 @@ def write_tables(out: Path, cells, labels: dict, args) -> list[dict]:
             row = summary_row(result["rel_mse"], **fields)
             row["floor_median"] = float(np.nanmedian(result["floor"][1:]))
             table.append(row)
-            per_reward += _per_reward(cell, method, result["rel_mse"], result["floor"])
+            extra = {k: result[k] for k in ("floor", "true_mean", "true_std") if k in result}
+            per_reward += _per_reward(cell, method, result["rel_mse"], extra)
             vs_k += [dict(cell, method=method, k=k, **_stats(result["rel_mse"])) for k in args.ks]
         separate = _read(out / "cells" / f"{env}_g{gamma}_critics_separate.json")
         if separate is not None:
@@ -107,12 +108,12 @@ def _stats(rel_mse) -> dict:
     return {k: row[k] for k in ("median_rel_mse", "iqr_lo", "iqr_hi")}
 
 
-def _per_reward(cell, method, rel_mse, floor=None) -> list[dict]:
+def _per_reward(cell, method, rel_mse, columns: dict | None = None) -> list[dict]:
+    """One row per reward column: its relative MSE and each of ``columns``' values."""
     rows = []
     for i, value in enumerate(rel_mse):
         row = dict(cell, method=method, reward="env" if i == 0 else f"goal{i - 1}", rel_mse=value)
-        if floor is not None:
-            row["floor"] = floor[i]
+        row.update({k: v[i] for k, v in (columns or {}).items()})
         rows.append(row)
     return rows
 
