@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import csv
 import os
 import re
 import subprocess
@@ -151,3 +152,34 @@ def test_mkdocs_build_strict(tmp_path):
         title = (ROOT / "docs" / "results" / f"{page}.md").read_text().splitlines()[0]
         html = (site / "results" / page / "index.html").read_text(encoding="utf-8")
         assert title.lstrip("# ") in html, f"results/{page}/ is not {page}.md"
+
+
+def _interval(row: dict, name: str) -> str:
+    """``mean [lo, hi]`` as the results tables print it: one decimal below 10, else none."""
+    values = [float(row[k]) for k in (name, f"{name}_lo", f"{name}_hi")]
+    digits = 1 if abs(values[0]) < 10 else 0
+    return "{:.{d}f} [{:.{d}f}, {:.{d}f}]".format(*values, d=digits)
+
+
+def test_the_readme_control_table_is_the_committed_csv():
+    """Every row of the README's four-env table, cell by cell, from
+    docs/results/control/evidence/table.csv (no number typed by hand)."""
+    csv_path = ROOT / "docs" / "results" / "control" / "evidence" / "table.csv"
+    rows = {(r["env"], r["method"]): r for r in csv.DictReader(open(csv_path))}
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    head = lines.index("| env | method | final return | AUC (mean return) | P(AUC > SAC) |")
+    table = []
+    for line in lines[head + 2 :]:
+        if not line.startswith("|"):
+            break
+        table.append([c.strip() for c in line.strip("|").split("|")])
+    assert len(table) >= 12
+    for env, method, final, auc, p_improve in table:
+        row = rows[(env, method)]
+        assert final == _interval(row, "final"), (env, method)
+        assert auc == _interval(row, "auc"), (env, method)
+        if method == "sac":
+            assert p_improve == "–"
+        else:
+            p = [float(row[k]) for k in ("p_improve", "p_improve_lo", "p_improve_hi")]
+            assert p_improve == "{:.2f} [{:.2f}, {:.2f}]".format(*p), (env, method)
