@@ -15,8 +15,8 @@ num_goals: 16
 goal_seed: 0
 model_samples: 512
 eval_repeats: 3
-# K = 1 is each critic given the whole budget, K = 17 (16 held-out + the env's) equal total
-ks: [1, 2, 4, 8, 17]
+# K = 1: each critic given the whole budget; K = 17 (16 held-out + the env's): equal total
+ks: [1, 2, 4, 8, 16, 17]
 multihead: true
 # SAC's critic: 256 x 256 ReLU, Adam 3e-4, batch 256, target rate 0.005
 critic_hidden: "256,256"
