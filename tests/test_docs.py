@@ -155,9 +155,10 @@ def test_mkdocs_build_strict(tmp_path):
 
 
 def _interval(row: dict, name: str) -> str:
-    """``mean [lo, hi]`` as the results tables print it: one decimal below 10, else none."""
+    """``mean [lo, hi]`` as the pages print it: Reacher's (returns of about -10) with one
+    decimal, the other envs' (hundreds) with none."""
     values = [float(row[k]) for k in (name, f"{name}_lo", f"{name}_hi")]
-    digits = 1 if abs(values[0]) < 10 else 0
+    digits = 1 if row["env"] == "reacher" else 0
     return "{:.{d}f} [{:.{d}f}, {:.{d}f}]".format(*values, d=digits)
 
 
