@@ -118,8 +118,11 @@ def test_a_task_that_exits_reaches_the_driver_with_its_message():
     pytest.importorskip("ray")
     from benchmarks.common.runner import run_tasks
 
+    def exit_with(message):  # defined here: Ray pickles it by value, whatever sys.exit is now
+        raise SystemExit(message)
+
     with pytest.raises(Exception, match="other overrides: stop") as err:
-        list(run_tasks(sys.exit, [("other overrides: stop",)], workers=1))
+        list(run_tasks(exit_with, [("other overrides: stop",)], workers=1))
     assert isinstance(err.value, RuntimeError)
 
 
