@@ -22,8 +22,8 @@ from torchrl_gamma.validation import FiniteMDP
 def test_acrobot_tip_height_is_the_shaped_reward():
     """The tip's y is −cos θ0 − cos(θ0+θ1) (unit links), the height the env's reward pays."""
     obs = torch.randn(64, 6)
+    # (cos θ0, sin θ0, cos θ1, sin θ1): two unit vectors
     obs[:, :4] = torch.nn.functional.normalize(obs[:, :4].view(64, 2, 2), dim=-1).view(64, 4)
-    obs[:, [0, 1, 2, 3]] = obs[:, [0, 1, 2, 3]]  # (cos θ0, sin θ0, cos θ1, sin θ1)
     tip = FEATURES["acrobot"].fn(obs)
     assert torch.allclose(tip[:, 1], acrobot_shaped_reward(obs), atol=1e-6)
     assert bool((tip.norm(dim=-1) <= 2 + 1e-6).all())

@@ -5,7 +5,6 @@ results folder."""
 from __future__ import annotations
 
 import json
-import os
 import shlex
 import subprocess
 import sys
@@ -13,6 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from benchmarks import ROOT
+from benchmarks.common.files import write_text_atomic
 
 __all__ = ["command_line", "git_commit", "write_meta"]
 
@@ -85,7 +85,5 @@ def write_meta(
             earlier.append({k: before.get(k) for k in keep})
     if earlier:
         meta["earlier"] = earlier
-    tmp = path.with_name(f"meta.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(meta, indent=1, default=str) + "\n")
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(meta, indent=1, default=str) + "\n")
     return meta

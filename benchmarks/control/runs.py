@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.common.files import write_text_atomic
 from benchmarks.common.recipe_config import recipe_config
 from benchmarks.control.ablations import ABLATIONS
 from benchmarks.control.methods import METHODS
@@ -105,7 +106,7 @@ def run_one(run: Run) -> dict:
                 if "eval/return" in h:
                     w.writerow([h["frames"], h["eval/return"], h.get("eval/terminated", "")])
         summary.update(env=run.env, method=run.method, seed=run.seed, overrides=overrides)
-        _write_atomic(run_dir / "summary.json", json.dumps(summary, indent=1))
+        write_text_atomic(run_dir / "summary.json", json.dumps(summary, indent=1))
     return summary
 
 
@@ -163,12 +164,6 @@ def check_same_protocol(run: Run) -> str:
         f"adds {missing}, the run had {extra}): a different budget or protocol — give this "
         "sweep its own --out, or delete the run to redo it"
     )
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def read_curve(run_dir: Path):

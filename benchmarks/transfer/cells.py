@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 from torchrl.modules import MLP
 
+from benchmarks.common.files import read_json, write_text_atomic
 from benchmarks.prediction.cells import cell_inputs, fit_model, model_options
 from benchmarks.transfer.critics import GroupedMLP, fit_q, seconds_per_update
 from benchmarks.transfer.rewards import reward_family
@@ -36,15 +37,8 @@ def _path(args, *parts) -> Path:
     return Path(args.out).joinpath(*parts)
 
 
-def _done(path: Path):
-    return json.loads(path.read_text()) if path.is_file() else None
-
-
 def _write(path: Path, value) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(value, indent=1))
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(value, indent=1))
 
 
 def _truth(inputs, rewards, gamma, seed):
@@ -66,7 +60,7 @@ def train_gamma_model(env, gamma, label, pargs, args) -> dict:
     policy's buffer — no reward anywhere — to the prediction benchmark's convergence rule;
     saved to ``<out>/models/``. Returns ``{train_s, steps, best_step}``."""
     info_path = _path(args, "models", f"{env}_g{gamma}_{label}.json")
-    if (found := _done(info_path)) is not None:
+    if (found := read_json(info_path)) is not None:
         return found
     torch.set_num_threads(1)
     options = model_options(pargs, label)
@@ -86,7 +80,7 @@ def evaluate_gamma_model(env, gamma, label, pargs, args) -> dict:
     (:class:`~torchrl_gamma.GammaModelValue`, one sampling pass), their relative MSE against
     the Monte-Carlo truth, and the seconds one pass takes for all rewards and for one."""
     path = _path(args, "cells", f"{env}_g{gamma}_{label}.json")
-    if (found := _done(path)) is not None:
+    if (found := read_json(path)) is not None:
         return found
     torch.set_num_threads(1)
     inputs = cell_inputs(env, gamma, pargs)
@@ -144,7 +138,7 @@ def evaluate_critics(env, gamma, kind, pargs, args, reference: dict) -> dict:
     a head per reward, trained for the whole time (it knows every reward in advance).
     """
     path = _path(args, "cells", f"{env}_g{gamma}_critics_{kind}.json")
-    if (found := _done(path)) is not None:
+    if (found := read_json(path)) is not None:
         return found
     torch.set_num_threads(1)
     inputs = cell_inputs(env, gamma, pargs)
@@ -166,10 +160,8 @@ def evaluate_critics(env, gamma, kind, pargs, args, reference: dict) -> dict:
 
     options = dict(batch_size=args.critic_batch, lr=args.critic_lr, tau=args.critic_tau)
     # the unit of the budget: one critic's update (for the multihead, its own update)
-    one = seconds_per_update(
-        lambda: make(n_rewards if kind == "multihead" else 1), actor, data,
-        columns[:, :n_rewards if kind == "multihead" else 1], gamma, **options,
-    )  # fmt: skip
+    unit = n_rewards if kind == "multihead" else 1
+    one = seconds_per_update(lambda: make(unit), actor, data, columns[:, :unit], gamma, **options)
     ks = [1] if kind == "multihead" else args.ks
     budgets = critic_budgets(reference["train_s"], one, ks)
     if args.critic_max_updates:

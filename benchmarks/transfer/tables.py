@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from benchmarks.common.csvio import write_csv
+from benchmarks.common.files import read_json
 
 __all__ = ["summary_row", "write_tables"]
 
@@ -37,10 +37,6 @@ def summary_row(rel_mse, **fields) -> dict:
     )
 
 
-def _read(path: Path):
-    return json.loads(path.read_text()) if path.is_file() else None
-
-
 def write_tables(out: Path, cells, labels: dict, args) -> list[dict]:
     """``table.csv``/``table.md`` (env, γ, method), ``per_reward.csv`` and ``vs_k.csv`` from
     ``<out>/models`` and ``<out>/cells``; cells not finished yet are left out."""
@@ -49,10 +45,10 @@ def write_tables(out: Path, cells, labels: dict, args) -> list[dict]:
     for env, gamma in cells:
         cell = dict(env=env, gamma=gamma)
         trained = {
-            m: _read(out / "models" / f"{env}_g{gamma}_{lab}.json") for m, lab in labels.items()
+            m: read_json(out / "models" / f"{env}_g{gamma}_{lab}.json") for m, lab in labels.items()
         }
         for method, label in labels.items():
-            result = _read(out / "cells" / f"{env}_g{gamma}_{label}.json")
+            result = read_json(out / "cells" / f"{env}_g{gamma}_{label}.json")
             if result is None or trained[method] is None:
                 continue
             fields = dict(cell, method=method, model=label, train_s=trained[method]["train_s"],
@@ -64,33 +60,18 @@ def write_tables(out: Path, cells, labels: dict, args) -> list[dict]:
             extra = {k: result[k] for k in ("floor", "true_mean", "true_std") if k in result}
             per_reward += _per_reward(cell, method, result["rel_mse"], extra)
             vs_k += [dict(cell, method=method, k=k, **_stats(result["rel_mse"])) for k in args.ks]
-        separate = _read(out / "cells" / f"{env}_g{gamma}_critics_separate.json")
+        separate = read_json(out / "cells" / f"{env}_g{gamma}_critics_separate.json")
         if separate is not None:
-            n = len(next(iter(separate["rel_mse"].values())))
-            named = {CRITIC_METHODS[0]: str(n), CRITIC_METHODS[1]: "1"}
-            for method, k in named.items():
-                if k not in separate["rel_mse"]:
-                    continue
-                critics = n  # every reward has a critic of its own
-                fields = dict(
-                    cell, method=method, model="critic", eval_s=separate["eval_s"],
-                    updates=separate["budgets"][k],
-                    train_s=separate["budgets"][k] * separate["seconds_per_update"] * critics,
-                    train_wall_s=separate["wall_s"][k],
-                )  # fmt: skip
-                table.append(summary_row(separate["rel_mse"][k], **fields))
-                per_reward += _per_reward(cell, method, separate["rel_mse"][k])
+            n = len(next(iter(separate["rel_mse"].values())))  # every reward has its critic
+            for method, k in {CRITIC_METHODS[0]: str(n), CRITIC_METHODS[1]: "1"}.items():
+                if k in separate["rel_mse"]:
+                    table.append(_critic_row(cell, method, separate, k, critics=n))
+                    per_reward += _per_reward(cell, method, separate["rel_mse"][k])
             for k, rel in separate["rel_mse"].items():
                 vs_k.append(dict(cell, method="critic", k=int(k), **_stats(rel)))
-        multihead = _read(out / "cells" / f"{env}_g{gamma}_critics_multihead.json")
+        multihead = read_json(out / "cells" / f"{env}_g{gamma}_critics_multihead.json")
         if multihead is not None:
-            fields = dict(
-                cell, method="critic_multihead", model="critic", eval_s=multihead["eval_s"],
-                updates=multihead["budgets"]["1"],
-                train_s=multihead["budgets"]["1"] * multihead["seconds_per_update"],
-                train_wall_s=multihead["wall_s"]["1"],
-            )  # fmt: skip
-            table.append(summary_row(multihead["rel_mse"]["1"], **fields))
+            table.append(_critic_row(cell, "critic_multihead", multihead, "1", critics=1))
             per_reward += _per_reward(cell, "critic_multihead", multihead["rel_mse"]["1"])
     if table:
         write_csv(out / "table.csv", table)
@@ -101,6 +82,18 @@ def write_tables(out: Path, cells, labels: dict, args) -> list[dict]:
 
         plot_vs_k(vs_k, out / "error_vs_k.png")
     return table
+
+
+def _critic_row(cell, method, result: dict, k: str, critics: int) -> dict:
+    """The table row of critics scored at budget ``k`` of a critics task's ``result``, charged
+    the budget's updates of each of ``critics`` networks at the measured cost of one."""
+    updates = result["budgets"][k]
+    fields = dict(
+        cell, method=method, model="critic", eval_s=result["eval_s"], updates=updates,
+        train_s=updates * result["seconds_per_update"] * critics,
+        train_wall_s=result["wall_s"][k],
+    )  # fmt: skip
+    return summary_row(result["rel_mse"][k], **fields)
 
 
 def _stats(rel_mse) -> dict:
