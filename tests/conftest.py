@@ -14,3 +14,13 @@ torch.set_num_threads(1)
 def _seed():
     torch.manual_seed(0)
     yield
+
+
+@pytest.fixture
+def one_ray_instance():
+    """One local Ray instance (2 CPUs) for every benchmark command a test runs: each command
+    joins it instead of starting and stopping its own (several seconds each)."""
+    from benchmarks.common.runner import ray_session
+
+    with ray_session(workers=2) as ray:
+        yield ray

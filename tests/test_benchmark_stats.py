@@ -6,6 +6,7 @@ import pytest
 from benchmarks.common.stats import (
     area_under_curve,
     bootstrap_ci,
+    improvement_probability,
     iqm_ci,
     probability_of_improvement_ci,
     steps_to_threshold,
@@ -75,6 +76,23 @@ def test_probability_of_improvement():
     p, lo, hi = probability_of_improvement_ci([1.0, 3.0], [0.0, 2.0])
     assert p == 0.75 and 0 <= lo <= p <= hi <= 1
     assert probability_of_improvement_ci([1.0, 1.0], [1.0, 1.0])[0] == 0.5  # ties: a half
+
+
+def test_improvement_probability_is_rliables_to_the_bit():
+    """The all-pairs count gives exactly rliable's Mann-Whitney P(X > Y) (a rank test per
+    task), on tied and untied scores, several tasks, and X identical to Y (rliable: 0.5)."""
+    from rliable import metrics
+
+    rng = np.random.default_rng(0)
+    for trial in range(300):
+        n, m, tasks = rng.integers(1, 9, size=3)
+        if trial % 2:  # ties: small integers
+            x, y = rng.integers(0, 4, (n, tasks)) * 1.0, rng.integers(0, 4, (m, tasks)) * 1.0
+        else:
+            x, y = rng.normal(size=(n, tasks)), rng.normal(size=(m, tasks))
+        if trial % 10 == 0:
+            y = x.copy()
+        assert improvement_probability(x, y) == metrics.probability_of_improvement(x, y)
 
 
 def test_logged_scalars_collects_each_seeds_csv_log(tmp_path):

@@ -58,7 +58,7 @@ def test_recipe_speed_smoke_writes_every_table(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, capsys):
+def test_control_benchmark_smoke_writes_csv_table_and_figure(tmp_path, capsys, one_ray_instance):
     """Two methods x two seeds on 300 frames, through the recipe; then a rerun skips them."""
     compare.main(["--smoke", "--out", str(tmp_path)])
     for name in ("curves.csv", "curves.png", "table.csv", "table.md"):
@@ -263,7 +263,7 @@ def test_sweep_overhead_smoke_runs_both_runners(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path):
+def test_prediction_benchmark_smoke_with_a_loaded_model(tmp_path, one_ray_instance):
     """Tiny run: trains a policy, ground truth, two γ-model families, plus any saved
     GammaModelModule given by --load; writes per-start and summary CSVs and the figures."""
     import csv

@@ -144,7 +144,7 @@ def test_fit_q_refuses_rewards_of_another_length():
 
 # --------------------------------------------------------------------------- the script
 @pytest.mark.slow
-def test_reward_transfer_smoke_writes_the_table_and_resumes(tmp_path):
+def test_reward_transfer_smoke_writes_the_table_and_resumes(tmp_path, one_ray_instance):
     out = tmp_path / "out"
     reward_transfer.main(["--smoke", "--out", str(out)])
     rows = list(csv.DictReader(open(out / "table.csv")))

@@ -17,6 +17,7 @@ import numpy as np
 __all__ = [
     "area_under_curve",
     "bootstrap_ci",
+    "improvement_probability",
     "iqm_ci",
     "probability_of_improvement_ci",
     "steps_to_threshold",
@@ -116,9 +117,27 @@ def iqm_ci(values, num_resamples: int = REPS, level: float = 0.95, seed: int = 0
     return _interval(values, aggregate, num_resamples, level, seed)
 
 
+def improvement_probability(x: np.ndarray, y: np.ndarray) -> float:
+    r"""P(X > Y) of scores ``x [S_x, T]`` over ``y [S_y, T]`` averaged over the T tasks, ties
+    counting a half: rliable's ``metrics.probability_of_improvement`` (the Mann-Whitney
+    statistic U / (S_x S_y) per task), as one comparison of all pairs instead of a rank test
+    per task. U is a count of half-integers, so both give the same float.
+
+    .. math:: P(X > Y) = \frac 1T \sum_t \frac{1}{S_x S_y} \sum_{i, j}
+              \big([x_{it} > y_{jt}] + \tfrac12 [x_{it} = y_{jt}]\big)
+
+    Example:
+        >>> improvement_probability(np.array([[1.0], [3.0]]), np.array([[0.0], [3.0]]))
+        0.625
+    """
+    x, y = x[:, None, :], y[None, :, :]
+    pairs = (x > y).sum((0, 1)) + 0.5 * (x == y).sum((0, 1))  # [T]
+    return float(np.mean(pairs / (x.shape[0] * y.shape[1])))
+
+
 def probability_of_improvement_ci(x, y, num_resamples: int = REPS, level: float = 0.95, seed=0):
-    """P(X > Y) for scores ``x [S_x]`` and ``y [S_y]`` of one task (ties count a half), with
-    its stratified-bootstrap interval (rliable's ``probability_of_improvement``).
+    """P(X > Y) for scores ``x [S_x]`` and ``y [S_y]`` of one task (ties count a half,
+    :func:`improvement_probability`), with rliable's stratified-bootstrap interval.
 
     Example:
         >>> p, lo, hi = probability_of_improvement_ci([3.0, 4.0, 5.0], [0.0, 1.0, 2.0])
@@ -126,10 +145,9 @@ def probability_of_improvement_ci(x, y, num_resamples: int = REPS, level: float 
         1.0
     """
     x, y = _check(x).reshape(-1, 1), _check(y).reshape(-1, 1)
-    _, metrics = _rliable()
     point, interval = _estimates(
         {"xy": [x, y]},
-        lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
+        lambda a, b: np.array([improvement_probability(a, b)]),
         num_resamples,
         level,
         seed,
