@@ -16,6 +16,8 @@ from benchmarks.common.recipe_config import recipe_config
 from benchmarks.control.ablations import ABLATIONS
 from benchmarks.control.methods import METHODS
 
+if _both := sorted(METHODS.keys() & ABLATIONS.keys()):  # one label, one meaning
+    raise ImportError(f"control methods defined twice (methods.py and ablations.py): {_both}")
 ALL_METHODS = {**METHODS, **ABLATIONS}
 
 # env -> threshold for "steps to threshold" (on the evaluation return, or with goal=True on
