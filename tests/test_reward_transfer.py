@@ -142,6 +142,27 @@ def test_fit_q_refuses_rewards_of_another_length():
         fit_q(GroupedMLP(1, 5), mdp.actor(), data, torch.zeros(3, 1), 0.9, milestones=[1])
 
 
+def test_critic_chunks_join_only_when_complete_and_alike(tmp_path):
+    from benchmarks.transfer.cells import critic_chunks, critics_path, read_critics
+
+    assert critic_chunks(17, 6) == [range(0, 6), range(6, 12), range(12, 17)]
+    assert critic_chunks(17, 0) == [range(0, 17)]
+    with pytest.raises(ValueError, match="integer >= 0"):
+        critic_chunks(17, -1)
+    part = dict(eval_s=0.1, seconds_per_update=0.01, budgets={"1": 10}, wall_s={"1": 0.1})
+    first = critics_path(tmp_path, "pendulum", 0.9, "separate", range(0, 2), 3)
+    first.parent.mkdir(parents=True)
+    first.write_text(json.dumps(dict(part, columns=[0, 2], rel_mse={"1": [0.1, 0.2]})))
+    assert read_critics(tmp_path, "pendulum", 0.9, "separate", 3, 2) is None  # one to come
+    last = critics_path(tmp_path, "pendulum", 0.9, "separate", range(2, 3), 3)
+    last.write_text(json.dumps(dict(part, columns=[2, 3], rel_mse={"1": [0.3]})))
+    merged = read_critics(tmp_path, "pendulum", 0.9, "separate", 3, 2)
+    assert merged["rel_mse"] == {"1": [0.1, 0.2, 0.3]} and merged["columns"] == [0, 3]
+    last.write_text(json.dumps(dict(part, budgets={"1": 11}, columns=[2, 3], rel_mse={"1": [0.3]})))
+    with pytest.raises(ValueError, match="do not join"):
+        read_critics(tmp_path, "pendulum", 0.9, "separate", 3, 2)
+
+
 # --------------------------------------------------------------------------- the script
 @pytest.mark.slow
 def test_reward_transfer_smoke_writes_the_table_and_resumes(tmp_path, one_ray_instance):
@@ -171,6 +192,15 @@ def test_reward_transfer_smoke_writes_the_table_and_resumes(tmp_path, one_ray_in
     assert (out / "error_vs_k.png").stat().st_size > 0
     meta = json.loads((out / "meta.json").read_text())
     assert meta["protocol"] == "smoke" and meta["config"]["num_goals"] == 3
+    # the per-reward critics trained in two tasks of two (the smoke protocol's chunk), with the
+    # same budgets from one measured unit; merged in column order
+    chunks = sorted(p.name for p in (out / "cells").glob("*critics_separate*"))
+    assert chunks == ["pendulum_g0.5_critics_separate_r0-2.json",
+                      "pendulum_g0.5_critics_separate_r2-4.json"]  # fmt: skip
+    unit = json.loads((out / "cells" / "pendulum_g0.5_critic_unit.json").read_text())
+    assert float(each["updates"]) == min(
+        50, int(float(by["gamma_model_fm"]["train_s"]) / unit["separate"])
+    )
     model = next((out / "models").glob("*.pt"))
     stamp = model.stat().st_mtime_ns
     reward_transfer.main(["--smoke", "--out", str(out)])  # resumable: nothing trains again

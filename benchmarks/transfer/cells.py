@@ -26,8 +26,11 @@ from torchrl_gamma import GammaModelValue
 
 __all__ = [
     "critic_budgets",
+    "critic_chunks",
+    "critic_unit",
     "evaluate_critics",
     "evaluate_gamma_model",
+    "merge_chunks",
     "prepare_cell",
     "train_gamma_model",
 ]
@@ -128,62 +131,158 @@ def critic_budgets(train_s: float, seconds_per_critic_update: float, ks) -> dict
     return {int(k): int(train_s / (k * seconds_per_critic_update)) for k in ks}
 
 
-def evaluate_critics(env, gamma, kind, pargs, args, reference: dict) -> dict:
-    """A Ray task: critics for all 1 + K rewards, trained by fitted Q-evaluation on the
-    policy's buffer with the budget of the γ-model's training time ``reference["train_s"]``.
-
-    ``kind="separate"``: one independent critic per reward (a :class:`GroupedMLP`), scored at
-    the update counts of :func:`critic_budgets` for every K of ``args.ks`` (K = 1 + K held-out
-    is equal total compute, K = 1 the whole time each). ``kind="multihead"``: one network with
-    a head per reward, trained for the whole time (it knows every reward in advance).
-    """
-    path = _path(args, "cells", f"{env}_g{gamma}_critics_{kind}.json")
-    if (found := read_json(path)) is not None:
-        return found
-    torch.set_num_threads(1)
+def _critic_setup(env, gamma, pargs, args):
+    """The cell's inputs, its 1 + K reward columns on the buffer ``[N, 1 + K]``, the critics'
+    input width and a constructor ``make(kind, width)``."""
     inputs = cell_inputs(env, gamma, pargs)
-    data, actor = inputs["data"], inputs["actor"]
+    data = inputs["data"]
     rewards = reward_family(env, args.num_goals, args.goal_seed)
-    q, _ = _truth(inputs, rewards, gamma, args.seed)
     with torch.no_grad():
         columns = rewards(data.select("observation", "action").clone())["reward"]
-    n_rewards, in_features = (
-        columns.shape[-1],
-        data["observation"].shape[-1] + data["action"].shape[-1],
-    )
+    in_features = data["observation"].shape[-1] + data["action"].shape[-1]
     hidden = [int(h) for h in args.critic_hidden.split(",")]
 
-    def make(width: int):
+    def make(kind: str, width: int):
         if kind == "multihead":
             return MLP(in_features=in_features, out_features=width, num_cells=hidden)
         return GroupedMLP(width, in_features, hidden)
 
-    options = dict(batch_size=args.critic_batch, lr=args.critic_lr, tau=args.critic_tau)
-    # the unit of the budget: one critic's update (for the multihead, its own update)
-    unit = n_rewards if kind == "multihead" else 1
-    one = seconds_per_update(lambda: make(unit), actor, data, columns[:, :unit], gamma, **options)
+    return inputs, rewards, columns, make
+
+
+def _critic_options(args) -> dict:
+    return dict(batch_size=args.critic_batch, lr=args.critic_lr, tau=args.critic_tau)
+
+
+def critic_unit(env, gamma, pargs, args) -> dict:
+    """A Ray task: the seconds one update costs — of one critic (``separate``: the unit every
+    per-reward critic's budget is counted in) and of the multihead network with a head per
+    reward — measured once per cell, so that every chunk of critics gets the same budgets."""
+    path = _path(args, "cells", f"{env}_g{gamma}_critic_unit.json")
+    if (found := read_json(path)) is not None:
+        return found
+    torch.set_num_threads(1)
+    inputs, _, columns, make = _critic_setup(env, gamma, pargs, args)
+    data, actor, options = inputs["data"], inputs["actor"], _critic_options(args)
+    n = columns.shape[-1]
+    result = dict(
+        separate=seconds_per_update(lambda: make("separate", 1), actor, data, columns[:, :1],
+                                    gamma, **options),
+        multihead=seconds_per_update(lambda: make("multihead", n), actor, data, columns, gamma,
+                                     **options),
+    )  # fmt: skip
+    _write(path, result)
+    return result
+
+
+def critic_chunks(num_rewards: int, chunk: int) -> list[range]:
+    """The reward columns ``0..num_rewards-1`` in tasks of at most ``chunk`` critics
+    (``chunk = 0``: all in one).
+
+    Example:
+        >>> critic_chunks(5, 2)
+        [range(0, 2), range(2, 4), range(4, 5)]
+    """
+    if not (isinstance(chunk, int) and chunk >= 0):
+        raise ValueError(f"the critics per task must be an integer >= 0, got {chunk!r}")
+    step = chunk or num_rewards
+    return [range(i, min(i + step, num_rewards)) for i in range(0, num_rewards, step)]
+
+
+def evaluate_critics(env, gamma, kind, pargs, args, reference: dict, unit: dict,
+                     columns: range | None = None) -> dict:  # fmt: skip
+    """A Ray task: critics for the reward columns ``columns`` (default: all 1 + K), trained by
+    fitted Q-evaluation on the policy's buffer with the budget of the γ-model's training time
+    ``reference["train_s"]`` at the cell's measured cost of an update ``unit``
+    (:func:`critic_unit`).
+
+    ``kind="separate"``: one independent critic per reward (a :class:`GroupedMLP`), scored at
+    the update counts of :func:`critic_budgets` for every K of ``args.ks`` (K = 1 + K held-out
+    is equal total compute, K = 1 the whole time each); critics are independent, so the
+    columns can be split across tasks (:func:`critic_chunks`). ``kind="multihead"``: one
+    network with a head per reward, trained for the whole time (it knows every reward in
+    advance; all columns, one task).
+    """
+    num_rewards = 1 + args.num_goals
+    columns = range(num_rewards) if columns is None else columns
+    if kind == "multihead" and len(columns) != num_rewards:
+        raise ValueError("the multihead critic trains on every reward at once: no columns")
+    path = critics_path(args.out, env, gamma, kind, columns, num_rewards)
+    if (found := read_json(path)) is not None:
+        return found
+    torch.set_num_threads(1)
+    inputs, _, all_columns, make = _critic_setup(env, gamma, pargs, args)
+    data, actor = inputs["data"], inputs["actor"]
+    rewards = all_columns[:, columns.start : columns.stop]
+    q, _ = _truth(inputs, reward_family(env, args.num_goals, args.goal_seed), gamma, args.seed)
+    q = q[:, columns.start : columns.stop]
     ks = [1] if kind == "multihead" else args.ks
-    budgets = critic_budgets(reference["train_s"], one, ks)
+    budgets = critic_budgets(reference["train_s"], unit[kind], ks)
     if args.critic_max_updates:
         budgets = {k: min(u, args.critic_max_updates) for k, u in budgets.items()}
     inputs_at_starts = torch.cat([inputs["obs"], inputs["act"]], -1)
-    torch.manual_seed(args.seed)
-    critic = make(n_rewards)
+    torch.manual_seed(args.seed + columns.start)
+    critic = make(kind, len(columns))
     scores, elapsed = fit_q(
-        critic, actor, data, columns, gamma, milestones=budgets.values(),
+        critic, actor, data, rewards, gamma, milestones=budgets.values(),
         evaluate=lambda critic: relative_mse(critic(inputs_at_starts), q).tolist(),
-        seed=args.seed, **options,
+        seed=args.seed + columns.start, **_critic_options(args),
     )  # fmt: skip
     with torch.no_grad():
         t0 = time.perf_counter()
         critic(inputs_at_starts)
         eval_s = time.perf_counter() - t0
     result = dict(
+        columns=[columns.start, columns.stop],
         eval_s=eval_s,
-        seconds_per_update=one,
+        seconds_per_update=unit[kind],
         budgets={str(k): u for k, u in budgets.items()},
         rel_mse={str(k): scores[u] for k, u in budgets.items()},
         wall_s={str(k): elapsed[u] for k, u in budgets.items()},
     )
     _write(path, result)
     return result
+
+
+def critics_path(out, env, gamma, kind: str, columns: range, num_rewards: int) -> Path:
+    """Where :func:`evaluate_critics` writes the critics of reward ``columns`` (all of the
+    ``num_rewards``: no column suffix)."""
+    whole = len(columns) == num_rewards
+    suffix = "" if whole else f"_r{columns.start}-{columns.stop}"
+    return Path(out, "cells", f"{env}_g{gamma}_critics_{kind}{suffix}.json")
+
+
+def read_critics(out, env, gamma, kind: str, num_rewards: int, chunk: int) -> dict | None:
+    """The critics result of a cell, its chunks merged (:func:`merge_chunks`); ``None`` until
+    every chunk is written."""
+    chunks = critic_chunks(num_rewards, chunk) if kind == "separate" else [range(num_rewards)]
+    results = [read_json(critics_path(out, env, gamma, kind, c, num_rewards)) for c in chunks]
+    return None if any(r is None for r in results) else merge_chunks(results)
+
+
+def merge_chunks(results: list[dict]) -> dict:
+    """One critics result from the chunks of :func:`evaluate_critics` (in column order): the
+    rewards' scores side by side, their wall times and evaluation seconds summed.
+
+    Example:
+        >>> a = dict(columns=[0, 1], eval_s=1.0, seconds_per_update=0.1, budgets={"1": 5},
+        ...          rel_mse={"1": [0.5]}, wall_s={"1": 2.0})
+        >>> b = dict(a, columns=[1, 3], rel_mse={"1": [0.2, 0.3]})
+        >>> merge_chunks([b, a])["rel_mse"], merge_chunks([a, b])["wall_s"]
+        ({'1': [0.5, 0.2, 0.3]}, {'1': 4.0})
+    """
+    results = sorted(results, key=lambda r: r["columns"][0])
+    first = results[0]
+    for a, b in zip(results, results[1:], strict=False):
+        if a["columns"][1] != b["columns"][0] or a["budgets"] != b["budgets"]:
+            raise ValueError(
+                f"critic chunks {a['columns']} and {b['columns']} do not join: another protocol's?"
+            )
+    return dict(
+        columns=[first["columns"][0], results[-1]["columns"][1]],
+        eval_s=sum(r["eval_s"] for r in results),
+        seconds_per_update=first["seconds_per_update"],
+        budgets=first["budgets"],
+        rel_mse={k: [v for r in results for v in r["rel_mse"][k]] for k in first["rel_mse"]},
+        wall_s={k: sum(r["wall_s"][k] for r in results) for k in first["wall_s"]},
+    )

@@ -50,6 +50,8 @@ from benchmarks.prediction import quality  # noqa: E402
 from benchmarks.prediction.cells import policy_dir  # noqa: E402
 from benchmarks.prediction.truth import load_policy  # noqa: E402
 from benchmarks.transfer.cells import (  # noqa: E402
+    critic_chunks,
+    critic_unit,
     evaluate_critics,
     evaluate_gamma_model,
     prepare_cell,
@@ -63,7 +65,8 @@ DEFAULT_PROTOCOL = "heldout"
 KEYS = (
     "envs", "gammas", "fm_model", "flow_model", "budget_model", "prediction_protocol",
     "num_goals", "goal_seed", "model_samples", "eval_repeats", "ks", "multihead",
-    "critic_hidden", "critic_batch", "critic_lr", "critic_tau", "critic_max_updates", "seed",
+    "critic_hidden", "critic_batch", "critic_lr", "critic_tau", "critic_max_updates",
+    "critic_chunk", "seed",
 )  # fmt: skip
 
 
@@ -104,6 +107,11 @@ def parser_for(protocol: dict) -> argparse.ArgumentParser:
     parser.add_argument(
         "--critic-max-updates", type=int, help="cap on a critic's updates (0: none)"
     )
+    parser.add_argument(
+        "--critic-chunk", type=int,
+        help="per-reward critics per task (0: a cell's all in one): a killed run loses one "
+        "chunk's training at most, and a cell's critics train in parallel",
+    )  # fmt: skip
     parser.add_argument("--seed", type=int)
     add_runner_arguments(parser)
     parser.add_argument("--out", default=None, help="default results/transfer/<protocol>")
@@ -152,16 +160,29 @@ def main(argv=None):
         with ray_session(workers=args.workers, address=args.address):
             for _ in run_tasks(prepare_cell, [(*cell, pargs) for cell in cells]):
                 pass
-            jobs = [(*cell, label, pargs, args) for cell in cells for label in labels.values()]
-            trained = {job[:3]: r for job, r in run_tasks(train_gamma_model, jobs)}
+            # the γ-models, and each cell's cost of a critic update (the critics' unit)
+            jobs = [(train_gamma_model, (*cell, label, pargs, args))
+                    for cell in cells for label in labels.values()]  # fmt: skip
+            jobs += [(critic_unit, (*cell, pargs, args)) for cell in cells]
+            done = {}
+            for (fn, job), result in run_tasks(_call, jobs):  # keys: (task, env, γ[, label])
+                done[(fn.__name__, *job[:2], *job[2:3] * (fn is train_gamma_model))] = result
+                _progress(t0, fn, job)
             budget = labels[f"gamma_model_{args.budget_model}"]
-            kinds = ["separate", *(["multihead"] if args.multihead else [])]
-            jobs = [(evaluate_critics, (*cell, kind, pargs, args, trained[(*cell, budget)]))
-                    for cell in cells for kind in kinds]  # fmt: skip
+            chunks = critic_chunks(1 + args.num_goals, args.critic_chunk)
+            jobs = []
+            for cell in cells:
+                reference = done[("train_gamma_model", *cell, budget)]
+                unit = done[("critic_unit", *cell)]
+                jobs += [(evaluate_critics, (*cell, "separate", pargs, args, reference, unit, c))
+                         for c in chunks]  # fmt: skip
+                if args.multihead:
+                    jobs.append((evaluate_critics, (*cell, "multihead", pargs, args, reference,
+                                                    unit)))  # fmt: skip
             jobs += [(evaluate_gamma_model, (*cell, label, pargs, args))
                      for cell in cells for label in labels.values()]  # fmt: skip
             for (fn, job), _ in run_tasks(_call, jobs):
-                print(f"[{time.perf_counter() - t0:6.0f} s] {fn.__name__} {job[:3]}", flush=True)
+                _progress(t0, fn, job)
     table = write_tables(out, cells, labels, args)
     for row in table:
         print(
@@ -174,6 +195,12 @@ def main(argv=None):
 
 def _call(fn, job):
     return fn(*job)
+
+
+def _progress(t0, fn, job) -> None:
+    what = [j for j in job[:3] if isinstance(j, str | float)]
+    columns = [f"rewards {j.start}-{j.stop - 1}" for j in job[3:] if isinstance(j, range)]
+    print(f"[{time.perf_counter() - t0:6.0f} s] {fn.__name__} {(*what, *columns)}", flush=True)
 
 
 if __name__ == "__main__":

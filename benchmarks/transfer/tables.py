@@ -8,6 +8,7 @@ import numpy as np
 
 from benchmarks.common.csvio import write_csv
 from benchmarks.common.files import read_json
+from benchmarks.transfer.cells import read_critics
 
 __all__ = ["summary_row", "write_tables"]
 
@@ -60,16 +61,16 @@ def write_tables(out: Path, cells, labels: dict, args) -> list[dict]:
             extra = {k: result[k] for k in ("floor", "true_mean", "true_std") if k in result}
             per_reward += _per_reward(cell, method, result["rel_mse"], extra)
             vs_k += [dict(cell, method=method, k=k, **_stats(result["rel_mse"])) for k in args.ks]
-        separate = read_json(out / "cells" / f"{env}_g{gamma}_critics_separate.json")
+        n = 1 + args.num_goals  # every reward has its critic
+        separate = read_critics(out, env, gamma, "separate", n, args.critic_chunk)
         if separate is not None:
-            n = len(next(iter(separate["rel_mse"].values())))  # every reward has its critic
             for method, k in {CRITIC_METHODS[0]: str(n), CRITIC_METHODS[1]: "1"}.items():
                 if k in separate["rel_mse"]:
                     table.append(_critic_row(cell, method, separate, k, critics=n))
                     per_reward += _per_reward(cell, method, separate["rel_mse"][k])
             for k, rel in separate["rel_mse"].items():
                 vs_k.append(dict(cell, method="critic", k=int(k), **_stats(rel)))
-        multihead = read_json(out / "cells" / f"{env}_g{gamma}_critics_multihead.json")
+        multihead = read_critics(out, env, gamma, "multihead", n, args.critic_chunk)
         if multihead is not None:
             table.append(_critic_row(cell, "critic_multihead", multihead, "1", critics=1))
             per_reward += _per_reward(cell, "critic_multihead", multihead["rel_mse"]["1"])

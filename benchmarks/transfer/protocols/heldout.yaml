@@ -25,3 +25,6 @@ critic_lr: 3.0e-4
 critic_tau: 0.005
 critic_max_updates: 0
 seed: 0
+# per-reward critics per task: a killed run loses one chunk's training at most (each critic's
+# budget is the gamma-model's training time, so 6 critics cost about 6 times that)
+critic_chunk: 6

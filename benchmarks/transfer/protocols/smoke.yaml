@@ -11,3 +11,4 @@ ks: [1, 4]
 critic_hidden: "16"
 critic_batch: 32
 critic_max_updates: 50
+critic_chunk: 2
