@@ -21,7 +21,12 @@ from torchrl_gamma.modules import (
     StateParameterization,
     gamma_rollout,
 )
-from torchrl_gamma.objectives import DiscountSchedule, GammaModelLoss, GammaModelTrainer
+from torchrl_gamma.objectives import (
+    DiscountSchedule,
+    GammaModelLoss,
+    GammaModelTrainer,
+    LazyTD0SACLoss,
+)
 from torchrl_gamma.value import GammaModelValue, GammaMVEEstimator, SACPolicy, SACSoftValue
 
 __version__ = "0.1.0.dev0"
@@ -39,6 +44,7 @@ __all__ = [
     "DiscountSchedule",
     "GammaModelLoss",
     "GammaModelTrainer",
+    "LazyTD0SACLoss",
     "FlowGammaModel",
     "FlowMatchingGammaModel",
     "GANGammaModel",

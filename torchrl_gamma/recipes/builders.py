@@ -21,7 +21,12 @@ from torchrl_gamma.modules import (
     RewardModel,
     RewardModelLoss,
 )
-from torchrl_gamma.objectives import DiscountSchedule, GammaModelLoss, GammaModelTrainer
+from torchrl_gamma.objectives import (
+    DiscountSchedule,
+    GammaModelLoss,
+    GammaModelTrainer,
+    LazyTD0SACLoss,
+)
 from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
 from torchrl_gamma.recipes.config import horizon_weighting
 from torchrl_gamma.recipes.guard import NonFiniteGuard
@@ -48,9 +53,12 @@ def make_sac(
     loss_function: str,
     gamma: float,
     device: torch.device,
+    lazy_td0: bool = False,
 ) -> tuple[SACLoss, ProbabilisticActor]:
     """TorchRL's SAC for ``env``: a tanh-Gaussian actor and two critics, ReLU MLPs of
-    ``hidden_sizes``, TD(0) targets at discount ``gamma`` (γ̃)."""
+    ``hidden_sizes``, TD(0) targets at discount ``gamma`` (γ̃). ``lazy_td0``: the loss is a
+    :class:`~torchrl_gamma.objectives.LazyTD0SACLoss` (for γ-MVE targets: the same losses,
+    without the TD(0) bootstrap the estimator does not read)."""
     obs_dim = env.observation_spec["observation"].shape[-1]
     act_spec = env.action_spec
     act_dim = act_spec.shape[-1]
@@ -81,7 +89,7 @@ def make_sac(
         ),
         in_keys=["observation", "action"],
     ).to(device)
-    loss = SACLoss(
+    loss = (LazyTD0SACLoss if lazy_td0 else SACLoss)(
         actor,
         qvalue,
         num_qvalue_nets=2,
@@ -289,6 +297,7 @@ def _build_parts(cfg, env, device: torch.device) -> Parts:
         loss_function=cfg.optim.loss_function,
         gamma=cfg.optim.gamma,
         device=device,
+        lazy_td0=cfg.value_target == "gmve",
     )
     if cfg.optim.nstep > 1:  # the buffer stores n-step windows (recipes.nstep)
         use_nstep_targets(sac_loss)

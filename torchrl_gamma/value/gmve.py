@@ -243,6 +243,19 @@ class GammaMVEEstimator(GammaExpansionMixin, TD0Estimator):
         self.__dict__["_td0_weight"] = _check_td0_weight(value)
 
     @property
+    def reads_next_value(self) -> bool:
+        """Whether :meth:`value_estimate` reads the TD(0) bootstrap ``("next", value)`` (or
+        ``next_value``) with the current settings: only for a TD(0) part, ``td0_weight > 0``
+        or ``horizon = 0``. :class:`~torchrl_gamma.objectives.LazyTD0SACLoss` skips computing
+        it otherwise.
+
+        Example:
+            >>> # est.td0_weight = 1.0  ->  est.reads_next_value is True (the warm-up)
+            >>> # est.td0_weight = 0.0  ->  est.reads_next_value is False (pure γ-MVE, H >= 1)
+        """
+        return self.horizon == 0 or self.td0_weight > 0
+
+    @property
     def horizon_weighting(self):
         """The combiner's name (an alias given as the name it stands for), the fixed weights
         as a tuple, or the callable (see Args); checked against the horizon when used."""
