@@ -43,14 +43,18 @@ def test_recipe_speed_smoke_writes_every_table(tmp_path, capsys):
     """Both recipes' rounds, the phase breakdown, the estimator and flow tables, as CSVs."""
     from benchmarks.speed import recipe
 
-    recipe.main(["--smoke", "--no-compile", "--rounds", "1", "--out", str(tmp_path)])
+    argv = ["--smoke", "--no-compile", "--rounds", "1", "--recipes", "sac,gmve,gmve_fm2"]
+    recipe.main([*argv, "--out", str(tmp_path)])
     assert "Milliseconds per frame by phase" in capsys.readouterr().out
-    check_meta(tmp_path, "benchmarks.speed.recipe", None, modes=["eager"])
+    meta = check_meta(tmp_path, "benchmarks.speed.recipe", None, modes=["eager"])
+    fm2 = meta["config"]["recipe_overrides"]["gmve_fm2"]  # what each row ran with
+    assert fm2[0] == "sac_gmve" and "gamma_model=flow_matching" in fm2[1]
     tables = {p.stem: p.read_text().splitlines() for p in tmp_path.glob("*.csv")}
     assert sorted(tables) == ["estimator", "flow_bound", "phases", "recipes"]
     assert [r.split(",")[:2] for r in tables["recipes"][1:]] == [
         ["sac", "eager"],
         ["gmve", "eager"],
+        ["gmve_fm2", "eager"],
     ]
     phases = {r.split(",")[2] for r in tables["phases"][1:] if r.startswith("gmve")}
     assert {"γ-model step", "γ-MVE estimator", "collection", "SAC optimiser"} <= phases

@@ -56,7 +56,8 @@ ABLATIONS = {
     "nstep5": ("sac", ["optim.nstep=5"]),
     # SAC again beside the methods of a later sweep: wall times compare only runs of one sweep
     # (``benchmarks.control.methods.WALL_BASELINE``)
-    "sac_wall": ("sac", []),
+    "sac_wall": ("sac", []),  # beside nstep
+    "sac_wall2": ("sac", []),  # beside gmve_fm2
     "gmve_paper_l2": ("sac_gmve", [*PAPER, "optim.loss_function=l2"]),
     "gmve_oracle_l2": ("sac_gmve", paper("gamma_model=simulator", "optim.loss_function=l2")),
     # the paper's setting, plus the learned-vs-oracle target diagnostic on logged steps

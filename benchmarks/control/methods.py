@@ -36,12 +36,23 @@ METHODS = {
     # the model-free control for γ-MVE: SAC with n-step targets; n = 5 chosen over n = 3 on
     # Pendulum and Acrobot (protocols/nstep_select.yaml, docs/results/control.md)
     "nstep": ("sac", ["optim.nstep=5"]),
+    # γ-MVE at a lower cost: the flow-matching γ-model (128 x 128 field) sampled with 2 midpoint
+    # steps, and the paper's value (H-step, one sample per target): the profile of
+    # docs/results/speed.md puts the cost of the default in its M = 4 rollouts' actor and
+    # critic evaluations and in the spline flow's step
+    "gmve_fm2": ("sac_gmve", ["gamma_model=flow_matching", "gamma_model.num_steps=2", *PAPER]),
 }
 
 # Wall time compares only runs of one sweep (the machine, what ran beside): each method's
 # ``wall_s`` is set against that of the SAC runs of its own sweep. The first evidence sweep ran
-# sac, mve and gmve together; later methods ran beside ``sac_wall`` (SAC again, a seed per env).
-WALL_BASELINE = {"nstep": "sac_wall", "sac_wall": "sac_wall"}
+# sac, mve and gmve together; nstep ran beside ``sac_wall`` and gmve_fm2 beside ``sac_wall2``
+# (SAC again, a seed per env, each time).
+WALL_BASELINE = {
+    "nstep": "sac_wall",
+    "sac_wall": "sac_wall",
+    "gmve_fm2": "sac_wall2",
+    "sac_wall2": "sac_wall2",
+}
 
 
 def wall_baseline(method: str) -> str:

@@ -1,13 +1,16 @@
 """The SAC and SAC + γ-MVE recipes' training loops side by side: frames/s and where time goes.
 
 One process, one torch thread, the recipe's own parts (``torchrl_gamma.recipes.builders.build_parts``,
-``update``) at its default configuration (Pendulum), γ-MVE targets on (past the TD(0)
-warm-up). Each "round" is what the recipe does per collector batch: collect
+``update``) on Pendulum, γ-MVE targets on (past the TD(0) warm-up), for the control
+benchmark's methods named by ``--recipes`` (:mod:`benchmarks.control.methods`: ``sac``, the
+recipe's default ``gmve``, the paper's setting ``gmve_paper``, the 2-step flow-matching
+``gmve_fm2``). Each "round" is what the recipe does per collector batch: collect
 ``frames_per_batch`` frames with the current actor, extend the replay buffer, run one update per
 frame, log. Rounds of the two recipes alternate, so machine drift hits both alike; every table
 is a ratio measured in this run. Printed and written as CSV (``--out``):
 
-* ``recipes.csv``: frames/s of each recipe, eager and ``compile=true``, and their ratios;
+* ``recipes.csv``: frames/s of each recipe, eager and ``compile=true``, and their ratios to
+  SAC's in the same mode;
   compilation time (cold inductor cache unless ``--warm-cache``) and dynamo's graph count
   after warm-up and at the end (equal: no recompiles).
 * ``phases.csv``: milliseconds per frame in each phase (collection, replay sampling, γ-model
@@ -42,14 +45,15 @@ from benchmarks.control.methods import PAPER
 
 os.environ.setdefault("RL_WARNINGS", "False")
 
-# What docs/results/speed.md measures: the paper's γ-MVE value with one sample per target, the
-# cheapest γ-MVE target (the recipe's default, STEVE's weights over M = 4, costs more: its
-# control runs' wall times are on docs/results/control.md); --smoke shrinks it.
+# The recipes of the throughput table: control methods (their overrides), SAC first
+RECIPES = ["sac", "gmve", "gmve_paper", "gmve_fm2"]
+# The estimator and flow tables' γ-MVE: the paper's value with one sample per target, on the
+# spline flow; --smoke shrinks everything.
 MEASURED = PAPER
 SMOKE = [
     "network.hidden_sizes=[32,32]",
     "gamma_model.hidden_sizes=[16]",
-    "gamma_model.num_layers=2",
+    "++gamma_model.num_layers=2",  # the flow's couplings (other families ignore it)
     "replay_buffer.batch_size=32",
     "gamma_model.batch_size=32",
     "collector.frames_per_batch=10",
@@ -57,8 +61,22 @@ SMOKE = [
 
 
 def measured(args) -> list[str]:
-    """The recipes' overrides: :data:`MEASURED`, and with ``--smoke`` :data:`SMOKE`."""
+    """The estimator and flow tables' overrides: :data:`MEASURED`, and with ``--smoke``
+    :data:`SMOKE`."""
     return [*MEASURED, *(SMOKE if args.smoke else [])]
+
+
+def recipe_of(label: str, args) -> tuple[str, list[str]]:
+    """The control method ``label``'s recipe config and overrides (with ``--smoke``,
+    :data:`SMOKE` after them)."""
+    from benchmarks.control.runs import ALL_METHODS
+
+    if label not in ALL_METHODS:
+        raise SystemExit(
+            f"unknown recipe {label!r}; choose from the control methods {sorted(ALL_METHODS)}"
+        )
+    config, overrides = ALL_METHODS[label]
+    return config, [*overrides, *(SMOKE if args.smoke else [])]
 
 
 class Phases:
@@ -199,13 +217,13 @@ def graph_count() -> int:
 
 def recipe_comparison(data, args, modes) -> tuple[list, list]:
     """Rounds of every (recipe, mode) alternating; returns the recipes rows and phase rows."""
-    extra = measured(args)
+    if args.recipes[0] != "sac":
+        raise SystemExit(f"--recipes must start with sac (the ratios' base), got {args.recipes}")
     recipes = []
     for mode in modes:
         backend = None if mode == "eager" else "inductor"
         recipes += [
-            Recipe(("sac", mode), "sac", extra, data, backend),
-            Recipe(("gmve", mode), "sac_gmve", extra, data, backend),
+            Recipe((label, mode), *recipe_of(label, args), data, backend) for label in args.recipes
         ]
     for r in recipes:  # warm-up round: compilation happens here
         start = time.perf_counter()
@@ -391,10 +409,15 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--smoke", action="store_true", help="tiny sizes (CI)")
     parser.add_argument("--rounds", type=int, default=3, help="timed rounds per recipe")
+    parser.add_argument(
+        "--recipes", default=",".join(RECIPES),
+        help="comma list of control methods, sac first (benchmarks/control/methods.py)",
+    )  # fmt: skip
     parser.add_argument("--no-compile", action="store_true", help="eager only")
     parser.add_argument("--warm-cache", action="store_true", help="reuse the inductor cache")
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "speed")
     args = parser.parse_args(argv)
+    args.recipes = args.recipes.split(",")
     if not args.warm_cache:  # time a cold compilation, as a fresh machine sees it
         os.environ["TORCHINDUCTOR_CACHE_DIR"] = tempfile.mkdtemp(prefix="inductor_")
     import torch
@@ -415,7 +438,8 @@ def main(argv=None) -> None:
     for name, rows in tables.items():
         print_table(titles[name], rows)
         write_csv(args.out / f"{name}.csv", rows)
-    config = dict(vars(args), modes=modes, overrides=measured(args))
+    config = dict(vars(args), modes=modes, overrides=measured(args),
+                  recipe_overrides={label: recipe_of(label, args) for label in args.recipes})  # fmt: skip
     write_meta(args.out, module="benchmarks.speed.recipe", argv=argv, protocol=None, config=config)
     print(f"\nthreads 1; CSVs and meta.json in {args.out}")
 
