@@ -183,8 +183,12 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
     # n-step SAC is the SAC recipe with 5-step targets; SAC runs again on seed 0 of each env
     nstep = plan_run(evidence, "acrobot", "nstep", 1, 10_000, tmp_path)
     assert nstep.config == "sac" and "optim.nstep=5" in nstep.overrides
-    assert evidence["methods"] == ["sac", "mve", "gmve", "nstep"]
-    assert evidence["wall_runs"] == {"sac_wall": [0]}
+    assert evidence["methods"] == ["sac", "mve", "gmve", "nstep", "gmve_fm2"]
+    assert evidence["wall_runs"] == {"sac_wall": [0], "sac_wall2": [0]}
+    fm2 = plan_run(evidence, "reacher", "gmve_fm2", 1, 10_000, tmp_path).overrides
+    assert {"gamma_model=flow_matching", "gamma_model.num_steps=2", "gmve.num_samples=1"} <= set(
+        fm2
+    )
     # the extensions are the evidence protocol on one env with a longer budget, for the
     # methods of the 10,000-step sweep they extend
     for name, env, frames in [("evidence_mc30k", "mountaincar", 30_000),
