@@ -206,3 +206,13 @@ def test_reward_transfer_smoke_writes_the_table_and_resumes(tmp_path, one_ray_in
     reward_transfer.main(["--smoke", "--out", str(out)])  # resumable: nothing trains again
     assert model.stat().st_mtime_ns == stamp
     assert list(csv.DictReader(open(out / "table.csv"))) == rows
+    # on another machine the model files (checkpoints, never committed) are gone: a γ-model
+    # whose evaluation was not written trains again to the same model, its record kept
+    records = {p.name: p.read_text() for p in (out / "models").glob("*.json")}
+    for path in [*(out / "models").glob("*.pt"), *(out / "cells").glob("*_g0.5_f*.json")]:
+        path.unlink()
+    reward_transfer.main(["--smoke", "--out", str(out)])
+    assert {p.name: p.read_text() for p in (out / "models").glob("*.json")} == records
+    untimed = [{k: v for k, v in r.items() if k not in ("eval_s", "eval_one_s")} for r in rows]
+    again = list(csv.DictReader(open(out / "table.csv")))
+    assert [{k: r[k] for k in u} for r, u in zip(again, untimed, strict=True)] == untimed

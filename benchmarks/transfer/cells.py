@@ -61,18 +61,33 @@ def prepare_cell(env, gamma, pargs) -> None:
 def train_gamma_model(env, gamma, label, pargs, args) -> dict:
     """A Ray task: one γ-model (a prediction-benchmark label) trained by generative TD on the
     policy's buffer — no reward anywhere — to the prediction benchmark's convergence rule;
-    saved to ``<out>/models/``. Returns ``{train_s, steps, best_step}``."""
+    saved to ``<out>/models/``. Returns ``{train_s, steps, best_step}``.
+
+    The record (kept with the results) outlives the model file (a checkpoint, never
+    committed): a run resumed on another machine before the model's evaluation was written
+    trains it again, deterministically, and keeps the first record, whose ``train_s`` the
+    critics' budgets may already be counted from."""
     info_path = _path(args, "models", f"{env}_g{gamma}_{label}.json")
-    if (found := read_json(info_path)) is not None:
+    model_file = info_path.with_suffix(".pt")
+    found = read_json(info_path)
+    evaluated = _path(args, "cells", f"{env}_g{gamma}_{label}.json").exists()
+    if found is not None and (model_file.exists() or evaluated):
         return found
     torch.set_num_threads(1)
     options = model_options(pargs, label)
     model, _, info = fit_model(env, gamma, options, cell_inputs(env, gamma, pargs))
-    model_file = info_path.with_suffix(".pt")
+    if found is not None and info["steps"] != found["steps"]:
+        raise RuntimeError(
+            f"{info_path.name}: the γ-model trained again for its missing model file ran "
+            f"{info['steps']} updates, the record says {found['steps']}: not the same model "
+            "(another protocol or library version?); remove the record to start the cell afresh"
+        )
     model_file.parent.mkdir(parents=True, exist_ok=True)
     tmp = model_file.with_name(f"{model_file.name}.{os.getpid()}.tmp")
     torch.save(model, tmp)
     os.replace(tmp, model_file)  # the model before its record: a record means a whole model
+    if found is not None:
+        return found
     result = dict(train_s=info["seconds"], steps=info["steps"], best_step=info["best_step"])
     _write(info_path, result)
     return result

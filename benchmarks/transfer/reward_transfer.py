@@ -170,7 +170,9 @@ def main(argv=None):
                 _progress(t0, fn, job)
             budget = labels[f"gamma_model_{args.budget_model}"]
             chunks = critic_chunks(1 + args.num_goals, args.critic_chunk)
-            jobs = []
+            # the γ-models' evaluations first: their model files are not kept with the results
+            jobs = [(evaluate_gamma_model, (*cell, label, pargs, args))
+                    for cell in cells for label in labels.values()]  # fmt: skip
             for cell in cells:
                 reference = done[("train_gamma_model", *cell, budget)]
                 unit = done[("critic_unit", *cell)]
@@ -179,8 +181,6 @@ def main(argv=None):
                 if args.multihead:
                     jobs.append((evaluate_critics, (*cell, "multihead", pargs, args, reference,
                                                     unit)))  # fmt: skip
-            jobs += [(evaluate_gamma_model, (*cell, label, pargs, args))
-                     for cell in cells for label in labels.values()]  # fmt: skip
             for (fn, job), _ in run_tasks(_call, jobs):
                 _progress(t0, fn, job)
     table = write_tables(out, cells, labels, args)
