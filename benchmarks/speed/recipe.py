@@ -42,6 +42,7 @@ from benchmarks.common.meta import write_meta
 from benchmarks.common.recipe_config import recipe_config
 from benchmarks.common.timing import interleaved_ms
 from benchmarks.control.methods import PAPER
+from benchmarks.control.runs import ALL_METHODS
 
 os.environ.setdefault("RL_WARNINGS", "False")
 
@@ -69,8 +70,6 @@ def measured(args) -> list[str]:
 def recipe_of(label: str, args) -> tuple[str, list[str]]:
     """The control method ``label``'s recipe config and overrides (with ``--smoke``,
     :data:`SMOKE` after them)."""
-    from benchmarks.control.runs import ALL_METHODS
-
     if label not in ALL_METHODS:
         raise SystemExit(
             f"unknown recipe {label!r}; choose from the control methods {sorted(ALL_METHODS)}"

@@ -226,11 +226,10 @@ def evaluate_critics(env, gamma, kind, pargs, args, reference: dict, unit: dict,
     if (found := read_json(path)) is not None:
         return found
     torch.set_num_threads(1)
-    inputs, _, all_columns, make = _critic_setup(env, gamma, pargs, args)
+    inputs, reward_network, all_columns, make = _critic_setup(env, gamma, pargs, args)
     data, actor = inputs["data"], inputs["actor"]
     rewards = all_columns[:, columns.start : columns.stop]
-    q, _ = _truth(inputs, reward_family(env, args.num_goals, args.goal_seed), gamma, args.seed)
-    q = q[:, columns.start : columns.stop]
+    q = _truth(inputs, reward_network, gamma, args.seed)[0][:, columns.start : columns.stop]
     ks = [1] if kind == "multihead" else args.ks
     budgets = critic_budgets(reference["train_s"], unit[kind], ks)
     if args.critic_max_updates:
