@@ -187,6 +187,12 @@ def test_reward_transfer_smoke_writes_the_table_and_resumes(tmp_path, one_ray_in
     assert float(total["train_s"]) <= float(by["gamma_model_fm"]["train_s"])  # the budget
     per_reward = list(csv.DictReader(open(out / "per_reward.csv")))
     assert len(per_reward) == 5 * 4 and per_reward[0]["reward"] == "env"
+    # a γ-model's relative MSE holds its level's share: Σ(Q̂ − Q)² / Σ(Q − Q̄)² ≥ (mean Q̂ −
+    # mean Q)² / Var Q, equal when the estimate is the truth shifted
+    models = [r for r in per_reward if r["method"].startswith("gamma_model")]
+    for r in models:
+        level = (float(r["estimate_mean"]) - float(r["true_mean"])) ** 2 / float(r["true_std"]) ** 2
+        assert float(r["rel_mse"]) >= level * (1 - 1e-9)
     vs_k = list(csv.DictReader(open(out / "vs_k.csv")))
     assert {(r["method"], r["k"]) for r in vs_k} >= {("critic", "1"), ("critic", "4")}
     assert (out / "error_vs_k.png").stat().st_size > 0

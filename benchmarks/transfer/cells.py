@@ -128,6 +128,8 @@ def evaluate_gamma_model(env, gamma, label, pargs, args) -> dict:
         floor=(se2.mean(0) / q.var(0, unbiased=False)).tolist(),
         true_mean=q.mean(0).tolist(),  # the values' level and spread over the starts, per
         true_std=q.std(0, unbiased=False).tolist(),  # reward (a small spread: a hard rel. MSE)
+        estimate_mean=estimate.mean(0).tolist(),  # against true_mean: the level's share
+        estimate_std=estimate.std(0, unbiased=False).tolist(),
         eval_s=eval_s,
         eval_one_s=one,
     )

@@ -58,7 +58,8 @@ def write_tables(out: Path, cells, labels: dict, args) -> list[dict]:
             row = summary_row(result["rel_mse"], **fields)
             row["floor_median"] = float(np.nanmedian(result["floor"][1:]))
             table.append(row)
-            extra = {k: result[k] for k in ("floor", "true_mean", "true_std") if k in result}
+            keys = ("floor", "true_mean", "true_std", "estimate_mean", "estimate_std")
+            extra = {k: result[k] for k in keys if k in result}
             per_reward += _per_reward(cell, method, result["rel_mse"], extra)
             vs_k += [dict(cell, method=method, k=k, **_stats(result["rel_mse"])) for k in args.ks]
         n = 1 + args.num_goals  # every reward has its critic
