@@ -17,7 +17,7 @@ STYLE = {
 def plot_vs_k(rows: list[dict], path: Path) -> None:
     """One panel per (env, γ): median (and IQR) relative value MSE over the held-out rewards
     against K, for critics that share the γ-model's training time K ways and for the γ-models
-    (one model for any K: flat)."""
+    (one model for any K: flat); the line at 1 is the error of one constant for every start."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -37,9 +37,12 @@ def plot_vs_k(rows: list[dict], path: Path) -> None:
             k, med, lo, hi = zip(*pts, strict=True)
             ax.plot(k, med, **style)
             ax.fill_between(k, lo, hi, color=style["color"], alpha=0.15)
+        ax.axhline(1.0, color="black", lw=0.6, alpha=0.5)  # one constant for every start
         ax.set(xscale="log", yscale="log", title=f"{env}, γ = {gamma}", xlabel="rewards K")
-        ax.set_xticks(sorted({r["k"] for r in rows}))
-        ax.set_xticklabels([str(k) for k in sorted({r["k"] for r in rows})])
+        ks = sorted({r["k"] for r in rows})
+        ax.set_xticks(ks)  # ticks less than 10 % apart (16, 17): the larger's label only
+        after = [*ks[1:], float("inf")]
+        ax.set_xticklabels(["" if b < 1.1 * a else str(a) for a, b in zip(ks, after, strict=True)])
     axes[0][0].set_ylabel("held-out rel. value MSE (median, IQR)")
     axes[0][-1].legend(fontsize=7)
     fig.tight_layout()
