@@ -23,6 +23,7 @@ nav:
       - Control: results/control.md
       - Prediction: results/prediction.md
       - Speed: results/speed.md
+      - Reward transfer: results/reward_transfer.md
   - Ablations: ablations.md
   - API:
       - functional: api/functional.md

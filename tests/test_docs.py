@@ -106,6 +106,7 @@ def test_the_pages_exist():
         "docs/results/control.md",
         "docs/results/prediction.md",
         "docs/results/speed.md",
+        "docs/results/reward_transfer.md",
     ):
         assert page in names, f"{page} is missing"
 

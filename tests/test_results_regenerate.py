@@ -10,6 +10,7 @@ import pytest
 from benchmarks.control.compare import main as control
 from benchmarks.prediction.cost import main as cost
 from benchmarks.prediction.quality import main as prediction
+from benchmarks.transfer.reward_transfer import main as transfer
 
 RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
 
@@ -67,3 +68,16 @@ def test_prediction_tables_regenerate_from_the_committed_metrics(tmp_path):
                 str(across / "metrics.csv"), "--out", str(tmp_path / "across")])  # fmt: skip
     assert (tmp_path / "across" / "summary.md").read_bytes() == (across / "summary.md").read_bytes()
     same_numbers(tmp_path / "across" / "summary.csv", across / "summary.csv")
+
+
+def test_reward_transfer_tables_regenerate_from_the_committed_results(tmp_path):
+    """The reward transfer tables from the committed task results (``models/*.json``,
+    ``cells/*.json``), with ``--analyse-only``: nothing trains."""
+    committed = RESULTS / "reward_transfer"
+    for folder in ("models", "cells"):
+        (tmp_path / folder).mkdir()
+        for path in (committed / folder).glob("*.json"):
+            (tmp_path / folder / path.name).write_bytes(path.read_bytes())
+    transfer(["--analyse-only", "--out", str(tmp_path)])
+    for name in ("table.csv", "table.md", "per_reward.csv", "vs_k.csv"):
+        assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
