@@ -178,10 +178,14 @@ def test_reward_transfer_smoke_writes_the_table_and_resumes(tmp_path, one_ray_in
     ]  # fmt: skip
     assert all(r["rewards"] == "3" and r["env"] == "pendulum" for r in rows)
     by = {r["method"]: r for r in rows}
-    # equal total: the γ-model's time shared by the 1 + 3 critics (updates ⌊T / 4t⌋); equal
-    # each: all of it (⌊T / t⌋); both charged the 4 critics' updates at t seconds each
+    # equal total: the γ-model's time T shared by the 1 + 3 critics (updates ⌊T / 4t⌋); equal
+    # each: all of it (⌊T / t⌋), each capped at the smoke protocol's 50 updates; both charged
+    # the 4 critics' updates at the measured t seconds each
     total, each = by["critic_equal_total"], by["critic_equal_each"]
-    assert int(total["updates"]) == int(each["updates"]) // 4 and int(each["updates"]) > 0
+    unit = json.loads((out / "cells" / "pendulum_g0.5_critic_unit.json").read_text())
+    budget = float(by["gamma_model_fm"]["train_s"])
+    assert int(total["updates"]) == min(50, int(budget / (4 * unit["separate"])))
+    assert int(each["updates"]) == min(50, int(budget / unit["separate"])) > 0
     ratio = float(each["train_s"]) / float(total["train_s"])
     assert ratio == pytest.approx(int(each["updates"]) / int(total["updates"]))
     assert float(total["train_s"]) <= float(by["gamma_model_fm"]["train_s"])  # the budget
@@ -203,10 +207,6 @@ def test_reward_transfer_smoke_writes_the_table_and_resumes(tmp_path, one_ray_in
     chunks = sorted(p.name for p in (out / "cells").glob("*critics_separate*"))
     assert chunks == ["pendulum_g0.5_critics_separate_r0-2.json",
                       "pendulum_g0.5_critics_separate_r2-4.json"]  # fmt: skip
-    unit = json.loads((out / "cells" / "pendulum_g0.5_critic_unit.json").read_text())
-    assert float(each["updates"]) == min(
-        50, int(float(by["gamma_model_fm"]["train_s"]) / unit["separate"])
-    )
     model = next((out / "models").glob("*.pt"))
     stamp = model.stat().st_mtime_ns
     reward_transfer.main(["--smoke", "--out", str(out)])  # resumable: nothing trains again
