@@ -70,14 +70,22 @@ def test_prediction_tables_regenerate_from_the_committed_metrics(tmp_path):
     same_numbers(tmp_path / "across" / "summary.csv", across / "summary.csv")
 
 
-def test_reward_transfer_tables_regenerate_from_the_committed_results(tmp_path):
+@pytest.mark.parametrize(
+    "folder,options",
+    [
+        ("reward_transfer", []),
+        ("reward_transfer_tau", ["--gammas", "0.99", "--critic-tau", "0.05", "--ks", "17",
+                                 "--no-multihead"]),
+    ],
+)  # fmt: skip
+def test_reward_transfer_tables_regenerate_from_the_committed_results(tmp_path, folder, options):
     """The reward transfer tables from the committed task results (``models/*.json``,
     ``cells/*.json``), with ``--analyse-only``: nothing trains."""
-    committed = RESULTS / "reward_transfer"
+    committed = RESULTS / folder
     for folder in ("models", "cells"):
         (tmp_path / folder).mkdir()
         for path in (committed / folder).glob("*.json"):
             (tmp_path / folder / path.name).write_bytes(path.read_bytes())
-    transfer(["--analyse-only", "--out", str(tmp_path)])
+    transfer([*options, "--analyse-only", "--out", str(tmp_path)])
     for name in ("table.csv", "table.md", "per_reward.csv", "vs_k.csv"):
         assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
