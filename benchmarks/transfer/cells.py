@@ -51,6 +51,11 @@ def _truth(inputs, rewards, gamma, seed):
     )
 
 
+def _evaluation_path(env, gamma, label, args) -> Path:
+    """Where :func:`evaluate_gamma_model` writes the γ-model ``label``'s values."""
+    return _path(args, "cells", f"{env}_g{gamma}_{label}.json")
+
+
 def prepare_cell(env, gamma, pargs) -> None:
     """A Ray task: the cell's Monte-Carlo ground truth (reported and validation starts) into
     the prediction benchmark's cache, once, before the tasks that read it."""
@@ -70,7 +75,7 @@ def train_gamma_model(env, gamma, label, pargs, args) -> dict:
     info_path = _path(args, "models", f"{env}_g{gamma}_{label}.json")
     model_file = info_path.with_suffix(".pt")
     found = read_json(info_path)
-    evaluated = _path(args, "cells", f"{env}_g{gamma}_{label}.json").exists()
+    evaluated = _evaluation_path(env, gamma, label, args).exists()
     if found is not None and (model_file.exists() or evaluated):
         return found
     torch.set_num_threads(1)
@@ -97,7 +102,7 @@ def evaluate_gamma_model(env, gamma, label, pargs, args) -> dict:
     """A Ray task: the saved γ-model's values for all 1 + K rewards at the reported starts
     (:class:`~torchrl_gamma.GammaModelValue`, one sampling pass), their relative MSE against
     the Monte-Carlo truth, and the seconds one pass takes for all rewards and for one."""
-    path = _path(args, "cells", f"{env}_g{gamma}_{label}.json")
+    path = _evaluation_path(env, gamma, label, args)
     if (found := read_json(path)) is not None:
         return found
     torch.set_num_threads(1)
