@@ -7,7 +7,13 @@ import numbers
 
 import torch
 
-__all__ = ["check_discounts", "check_model_gamma", "check_nonneg_int", "check_positive_int"]
+__all__ = [
+    "check_discounts",
+    "check_gamma",
+    "check_model_gamma",
+    "check_nonneg_int",
+    "check_positive_int",
+]
 
 
 def _as_float(name: str, value) -> float:
@@ -28,18 +34,30 @@ def check_model_gamma(model_gamma, name: str = "model_gamma") -> float:
     return g
 
 
-def check_discounts(model_gamma, value_gamma) -> tuple[float, float]:
-    """Check ``0 <= model_gamma <= value_gamma < 1`` and return both as floats."""
+def check_gamma(gamma, name: str = "gamma") -> float:
+    """Return the value discount ``gamma`` (γ̃) as a float after checking ``0 <= gamma < 1``."""
+    g = _as_float(name, gamma)
+    if not 0.0 <= g < 1.0:
+        raise ValueError(f"{name} (the value discount γ̃) must lie in [0, 1), got {gamma!r}")
+    return g
+
+
+def check_discounts(model_gamma, gamma) -> tuple[float, float]:
+    """Check ``0 <= model_gamma <= gamma < 1`` and return both as floats.
+
+    ``model_gamma`` is the γ-model's discount γ, ``gamma`` the value discount γ̃ (TorchRL's
+    meaning of ``gamma``)."""
     g = check_model_gamma(model_gamma)
-    gt = _as_float("value_gamma", value_gamma)
+    gt = _as_float("gamma", gamma)
     if not gt < 1.0:
         raise ValueError(
-            f"value_gamma (the value discount γ̃) must be < 1, got {value_gamma!r}: "
+            f"gamma (the value discount γ̃) must be < 1, got {gamma!r}: "
             "an undiscounted value has no γ-model re-weighting"
         )
     if not gt >= g:
         raise ValueError(
-            f"value_gamma (γ̃={value_gamma!r}) must be >= model_gamma (γ={model_gamma!r}): "
+            f"gamma (the value discount γ̃={gamma!r}) must be >= model_gamma (the γ-model's "
+            f"discount γ={model_gamma!r}): "
             "a γ-model rollout can only be re-weighted to a longer horizon (Theorem 1)"
         )
     return g, gt

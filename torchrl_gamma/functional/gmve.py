@@ -16,7 +16,7 @@ def gamma_mve_value(
     terminal_value: torch.Tensor,
     *,
     model_gamma: float,
-    value_gamma: float,
+    gamma: float,
     convention: str = "departure",
     first_reward: torch.Tensor | None = None,
     step_bonus: torch.Tensor | None = None,
@@ -49,7 +49,7 @@ def gamma_mve_value(
         step_rewards: ``[*B, H]`` E_n[r] (sample means over the rollout at step n = 1..H).
         terminal_value: ``[*B]`` E_H[V(s^H)] (for H = 0: V(s)).
         model_gamma: γ of the γ-model.
-        value_gamma: γ̃ of the value, >= γ.
+        gamma: γ̃ of the value, >= γ.
         convention: ``"departure"`` or ``"arrival"``.
         first_reward: ``[*B]`` r(s, a^0) with a^0 ~ π(s) (departure, H >= 1).
         step_bonus: ``[*B, H]`` E_n[h]; ``None`` for 0.
@@ -60,10 +60,10 @@ def gamma_mve_value(
 
     Example:
         >>> r = torch.tensor([[1.0, 1.0]])  # reward 1 everywhere: V = 1 / (1 - 0.9) = 10
-        >>> gamma_mve_value(r, torch.tensor([10.0]), model_gamma=0.5, value_gamma=0.9,
+        >>> gamma_mve_value(r, torch.tensor([10.0]), model_gamma=0.5, gamma=0.9,
         ...                 first_reward=torch.tensor([1.0]))
         tensor([10.])
-        >>> gamma_mve_value(r, torch.tensor([10.0]), model_gamma=0.5, value_gamma=0.9,
+        >>> gamma_mve_value(r, torch.tensor([10.0]), model_gamma=0.5, gamma=0.9,
         ...                 convention="arrival")  # arrival: V(s) sums r(s_1), r(s_2), ...
         tensor([10.])
     """
@@ -73,9 +73,9 @@ def gamma_mve_value(
     if horizon == 0:
         return terminal_value
     dtype, device = step_rewards.dtype, step_rewards.device
-    alpha = rollout_weights(model_gamma, value_gamma, horizon, dtype=dtype).to(device)
-    w_h = terminal_weight(model_gamma, value_gamma, horizon, dtype=dtype).to(device)
-    gt = float(value_gamma)
+    alpha = rollout_weights(model_gamma, gamma, horizon, dtype=dtype).to(device)
+    w_h = terminal_weight(model_gamma, gamma, horizon, dtype=dtype).to(device)
+    gt = float(gamma)
     zero = torch.zeros((), dtype=dtype, device=device)
     step_bonus = zero if step_bonus is None else step_bonus
     first_bonus = zero if first_bonus is None else first_bonus

@@ -14,13 +14,13 @@ from torchrl_gamma._checks import check_discounts, check_model_gamma, check_nonn
 __all__ = ["negative_binomial_pmf", "rollout_weights", "terminal_weight"]
 
 
-def _ratio(model_gamma: float, value_gamma: float) -> float:
+def _ratio(model_gamma: float, gamma: float) -> float:
     # (γ̃ - γ) / (1 - γ): the per-step decay of the weights, in [0, 1).
-    return (value_gamma - model_gamma) / (1.0 - model_gamma)
+    return (gamma - model_gamma) / (1.0 - model_gamma)
 
 
 def rollout_weights(
-    model_gamma: float, value_gamma: float, horizon: int, *, dtype: torch.dtype = torch.float64
+    model_gamma: float, gamma: float, horizon: int, *, dtype: torch.dtype = torch.float64
 ) -> torch.Tensor:
     r"""Weights α_1 … α_H that turn a γ-model rollout into a γ̃-model (Theorem 1).
 
@@ -39,7 +39,7 @@ def rollout_weights(
 
     Args:
         model_gamma: the γ-model's discount γ, in [0, 1).
-        value_gamma: the target discount γ̃, in [γ, 1).
+        gamma: the target discount γ̃, in [γ, 1).
         horizon: number of rollout steps H >= 0.
         dtype: floating dtype of the result.
 
@@ -52,7 +52,7 @@ def rollout_weights(
         >>> rollout_weights(0.0, 0.9, 2, dtype=torch.float32)
         tensor([0.1000, 0.0900])
     """
-    g, gt = check_discounts(model_gamma, value_gamma)
+    g, gt = check_discounts(model_gamma, gamma)
     h = check_nonneg_int(horizon, "horizon")
     ratio = torch.tensor(_ratio(g, gt), dtype=torch.float64)
     # pow(0, 0) == 1, so γ = γ̃ gives [1, 0, 0, ...] exactly.
@@ -61,7 +61,7 @@ def rollout_weights(
 
 
 def terminal_weight(
-    model_gamma: float, value_gamma: float, horizon: int, *, dtype: torch.dtype = torch.float64
+    model_gamma: float, gamma: float, horizon: int, *, dtype: torch.dtype = torch.float64
 ) -> torch.Tensor:
     r"""Weight w_H left on the terminal value after H γ-model steps (Lemma 1).
 
@@ -75,7 +75,7 @@ def terminal_weight(
 
     Args:
         model_gamma: the γ-model's discount γ, in [0, 1).
-        value_gamma: the target discount γ̃, in [γ, 1).
+        gamma: the target discount γ̃, in [γ, 1).
         horizon: number of rollout steps H >= 0.
         dtype: floating dtype of the result.
 
@@ -88,7 +88,7 @@ def terminal_weight(
         >>> float(terminal_weight(0.5, 0.75, 3) + rollout_weights(0.5, 0.75, 3).sum())
         1.0
     """
-    g, gt = check_discounts(model_gamma, value_gamma)
+    g, gt = check_discounts(model_gamma, gamma)
     h = check_nonneg_int(horizon, "horizon")
     ratio = torch.tensor(_ratio(g, gt), dtype=torch.float64)
     return ratio.pow(h).to(dtype)

@@ -19,14 +19,14 @@ __all__ = [
 ]
 
 
-def bootstrap_weight(gamma: float | torch.Tensor, terminated: torch.Tensor) -> torch.Tensor:
+def bootstrap_weight(model_gamma: float | torch.Tensor, terminated: torch.Tensor) -> torch.Tensor:
     r"""Mixture weight of the bootstrapped γ-model term, ``w_t = γ (1 - terminated_t)``.
 
     A terminated transition is absorbing: all target mass is on the single-step term
     (``w = 0``). Truncation is not termination: pass only the ``terminated`` flag.
 
     Args:
-        gamma: the γ-model discount γ (float or 0-dim tensor).
+        model_gamma: the γ-model discount γ (float or 0-dim tensor).
         terminated: ``[*B]`` bool or {0, 1} tensor.
 
     Returns:
@@ -37,7 +37,7 @@ def bootstrap_weight(gamma: float | torch.Tensor, terminated: torch.Tensor) -> t
         tensor([0.9000, 0.0000])
     """
     live = 1.0 - terminated.to(torch.get_default_dtype())
-    return gamma * live
+    return model_gamma * live
 
 
 def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, sigma: float) -> torch.Tensor:

@@ -49,8 +49,8 @@ class GammaModelModule(TensorDictModuleBase):
         action_dim: size of the last dim of actions.
         in_keys: ``[observation_key, action_key]``.
         out_keys: ``[sample_key]``.
-        validate_args: check shapes and finiteness of every input (the finiteness check
-            costs a device sync on accelerators; switch it off in tuned training loops).
+        validate_args: also check that every input is finite (one host sync per call, so off
+            by default; shapes are always checked).
 
     Example:
         >>> import torch
@@ -76,7 +76,7 @@ class GammaModelModule(TensorDictModuleBase):
         *,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
-        validate_args: bool = True,
+        validate_args: bool = False,
     ) -> None:
         super().__init__()
         self.observation_dim = check_positive_int(observation_dim, "observation_dim")

@@ -163,14 +163,14 @@ class FlowGammaModel(NormalizedGammaModel):
         observation_dim: int,
         action_dim: int,
         *,
-        num_layers: int = 6,
+        num_layers: int = 4,
         num_bins: int = 16,
         tail_bound: float = 10.0,
-        hidden_sizes: Sequence[int] = (256, 256, 256),
-        delta: bool = False,
+        hidden_sizes: Sequence[int] = (128, 128),
+        delta: bool = True,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
-        validate_args: bool = True,
+        validate_args: bool = False,
     ) -> None:
         super().__init__(
             observation_dim,

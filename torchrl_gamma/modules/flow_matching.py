@@ -75,14 +75,14 @@ class FlowMatchingGammaModel(NormalizedGammaModel):
         observation_dim: int,
         action_dim: int,
         *,
-        hidden_sizes: Sequence[int] = (256, 256),
-        num_steps: int = 10,
+        hidden_sizes: Sequence[int] = (128, 128),
+        num_steps: int = 4,
         method: str = "midpoint",
         num_frequencies: int = NUM_FREQUENCIES,
         delta: bool = True,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
-        validate_args: bool = True,
+        validate_args: bool = False,
     ) -> None:
         super().__init__(
             observation_dim,

@@ -56,10 +56,10 @@ class GANGammaModel(NormalizedGammaModel):
         *,
         noise_dim: int = 16,
         hidden_sizes: Sequence[int] = (256, 256),
-        delta: bool = False,
+        delta: bool = True,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
-        validate_args: bool = True,
+        validate_args: bool = False,
     ) -> None:
         super().__init__(
             observation_dim,

@@ -45,7 +45,7 @@ class GaussianGammaModel(NormalizedGammaModel):
         delta: bool = True,
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
-        validate_args: bool = True,
+        validate_args: bool = False,
     ) -> None:
         super().__init__(
             observation_dim,

@@ -131,7 +131,7 @@ class GammaModelLoss(LossModule):
         >>> from torchrl_gamma import FlowGammaModel
         >>> model = FlowGammaModel(3, 1, num_layers=2, hidden_sizes=(32,))
         >>> actor = TensorDictModule(torch.nn.Linear(3, 1), ["observation"], ["action"])
-        >>> loss = GammaModelLoss(model, actor_network=actor, gamma=0.5, objective="mle")
+        >>> loss = GammaModelLoss(model, actor_network=actor, model_gamma=0.5)
         >>> updater = SoftUpdate(loss, tau=5e-3)
         >>> td = TensorDict({"observation": torch.randn(16, 3), "action": torch.randn(16, 1),
         ...                  ("next", "observation"): torch.randn(16, 3),
@@ -162,7 +162,7 @@ class GammaModelLoss(LossModule):
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
-    _schedulable_buffers = frozenset({"gamma", "sample_gamma"})
+    _schedulable_buffers = frozenset({"model_gamma"})
 
     gamma_model: GammaModelModule
     gamma_model_params: TensorDictParams
@@ -173,8 +173,8 @@ class GammaModelLoss(LossModule):
         gamma_model: GammaModelModule,
         *,
         actor_network: TensorDictModuleBase,
-        gamma: float,
-        objective: str = "density",
+        model_gamma: float,
+        objective: str = "mle",
         sigma: float = 0.1,
         num_samples: int | None = None,
         sample_gamma: float | None = None,
@@ -220,25 +220,20 @@ class GammaModelLoss(LossModule):
         self.num_samples = check_positive_int(
             default_samples if num_samples is None else num_samples, "num_samples"
         )
-        gamma = check_model_gamma(gamma, "gamma")
-        self._follow_gamma = sample_gamma is None
-        sample_gamma = (
-            gamma if sample_gamma is None else check_model_gamma(sample_gamma, "sample_gamma")
+        model_gamma = check_model_gamma(model_gamma)
+        if sample_gamma is not None and objective != "density":
+            raise ValueError(
+                f"sample_gamma sets the density objective's sampling mixture; objective "
+                f"{objective!r} draws from the target mixture itself: leave sample_gamma=None"
+            )
+        # None: the sampling mixture's weight is model_gamma's (whatever a schedule sets)
+        self.sample_gamma = (
+            None if sample_gamma is None else check_model_gamma(sample_gamma, "sample_gamma")
         )
-        self.register_buffer("gamma", torch.tensor(gamma))
-        self.register_buffer("sample_gamma", torch.tensor(sample_gamma))
+        self.register_buffer("model_gamma", torch.tensor(model_gamma))
         self.convert_to_functional(gamma_model, "gamma_model", create_target_params=True)
         # Not a submodule: its parameters must not appear in this loss's parameters().
         self.__dict__["actor_network"] = actor_network
-
-    def __setattr__(self, name, value):
-        super().__setattr__(name, value)
-        if (
-            name == "gamma"
-            and getattr(self, "_follow_gamma", False)
-            and "sample_gamma" in self._buffers
-        ):
-            self._buffers["sample_gamma"].copy_(self._buffers["gamma"])
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -258,7 +253,7 @@ class GammaModelLoss(LossModule):
             >>> from torchrl_gamma import FlowGammaModel
             >>> actor = TensorDictModule(torch.nn.Linear(2, 1), ["observation"], ["action"])
             >>> loss = GammaModelLoss(FlowGammaModel(2, 1, num_layers=1, hidden_sizes=(8,)),
-            ...                       actor_network=actor, gamma=0.5)
+            ...                       actor_network=actor, model_gamma=0.5)
             >>> loss.fit_normalization(torch.randn(100, 2) * 3 + 1)
             >>> target = loss.target_gamma_model_params["param"]
             >>> bool((target["obs_loc"] == loss.gamma_model.param.obs_loc).all())
@@ -343,13 +338,16 @@ class GammaModelLoss(LossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs, act, next_obs, terminated = self._read(tensordict)
         next_act = self.next_action(next_obs)
-        weight = bootstrap_weight(self.gamma, terminated)
+        weight = bootstrap_weight(self.model_gamma, terminated)
         if self.objective == "density":
             return self._density_loss(obs, act, next_obs, next_act, weight, terminated)
         if self.objective in FLOW_MATCHING_OBJECTIVES:
             return self._flow_matching_loss(obs, act, next_obs, next_act, weight)
         x_pos, from_boot = self.target_samples(next_obs, next_act, weight, self.num_samples)
-        out = {"gamma": self.gamma.detach().clone(), "bootstrap_fraction": from_boot.float().mean()}
+        out = {
+            "model_gamma": self.model_gamma.detach().clone(),
+            "bootstrap_fraction": from_boot.float().mean(),
+        }
         if self.objective == "mle":
             log_prob = self.gamma_model.log_prob(x_pos, obs, act)
             out["loss_gamma_model"] = -log_prob.mean()
@@ -359,7 +357,8 @@ class GammaModelLoss(LossModule):
         return TensorDict(out, batch_size=[])
 
     def _density_loss(self, obs, act, next_obs, next_act, weight, terminated):
-        sample_weight = bootstrap_weight(self.sample_gamma, terminated)
+        sample_gamma = self.model_gamma if self.sample_gamma is None else self.sample_gamma
+        sample_weight = bootstrap_weight(sample_gamma, terminated)
         x, from_boot = self.target_samples(next_obs, next_act, sample_weight, self.num_samples)
         target = self.target_log_prob(x, next_obs, next_act, weight)
         log_prob = self.gamma_model.log_prob(x, obs, act)
@@ -367,7 +366,7 @@ class GammaModelLoss(LossModule):
         return TensorDict(
             {
                 "loss_gamma_model": error.pow(2).mean(),
-                "gamma": self.gamma.detach().clone(),
+                "model_gamma": self.model_gamma.detach().clone(),
                 "bootstrap_fraction": from_boot.float().mean(),
                 "log_prob_target_samples": log_prob.detach().mean(),
                 "log_prob_error": error.detach().abs().mean(),
@@ -426,7 +425,7 @@ class GammaModelLoss(LossModule):
         return TensorDict(
             {
                 "loss_gamma_model": ((1 - weight) * single + weight * boot).mean(),
-                "gamma": self.gamma.detach().clone(),
+                "model_gamma": self.model_gamma.detach().clone(),
                 "bootstrap_fraction": weight.mean(),
                 "loss_single_step": single.detach().mean(),
                 "loss_bootstrap": boot.detach().mean(),

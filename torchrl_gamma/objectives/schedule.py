@@ -19,10 +19,11 @@ class DiscountSchedule:
     Long horizons train slowly from scratch: bootstrapping on a γ-model that is still noise
     makes a high-γ target mostly noise. The released γ-model code trains at γ = 0.5 first
     ("burn-in") and then raises it. ``step()`` advances by one update and writes γ(k) into
-    ``loss.gamma`` (``sample_gamma`` follows unless it was set explicitly).
+    ``loss.model_gamma``.
 
     Args:
-        loss: the loss whose ``gamma`` buffer to drive (any object with a ``gamma`` attribute).
+        loss: the loss whose ``model_gamma`` buffer to drive (any object with a
+            ``model_gamma`` attribute).
         start: γ_0, used during burn-in.
         end: γ_1, the final discount.
         burn_in_steps: k_b, updates at γ_0.
@@ -30,12 +31,12 @@ class DiscountSchedule:
 
     Example:
         >>> class Loss:
-        ...     gamma = 0.0
+        ...     model_gamma = 0.0
         >>> loss = Loss()
         >>> schedule = DiscountSchedule(loss, start=0.5, end=0.9, burn_in_steps=2, ramp_steps=4)
         >>> [round(schedule.step(), 2) for _ in range(8)]
         [0.5, 0.5, 0.5, 0.6, 0.7, 0.8, 0.9, 0.9]
-        >>> round(float(loss.gamma), 2)
+        >>> round(float(loss.model_gamma), 2)
         0.9
     """
 
@@ -48,7 +49,7 @@ class DiscountSchedule:
         self.burn_in_steps = check_nonneg_int(burn_in_steps, "burn_in_steps")
         self.ramp_steps = check_nonneg_int(ramp_steps, "ramp_steps")
         self.step_count = 0
-        loss.gamma = self.value(0)
+        loss.model_gamma = self.value(0)
 
     def value(self, step: int) -> float:
         """γ after ``step`` updates."""
@@ -60,15 +61,15 @@ class DiscountSchedule:
         return self.start + (self.end - self.start) * k / self.ramp_steps
 
     def step(self) -> float:
-        """Set ``loss.gamma`` for the next update and return it."""
-        gamma = self.value(self.step_count)
-        self.loss.gamma = gamma
+        """Set ``loss.model_gamma`` for the next update and return it."""
+        model_gamma = self.value(self.step_count)
+        self.loss.model_gamma = model_gamma
         self.step_count += 1
-        return gamma
+        return model_gamma
 
     def state_dict(self) -> dict:
         return {"step_count": self.step_count}
 
     def load_state_dict(self, state: dict) -> None:
         self.step_count = int(state["step_count"])
-        self.loss.gamma = self.value(max(self.step_count - 1, 0))
+        self.loss.model_gamma = self.value(max(self.step_count - 1, 0))

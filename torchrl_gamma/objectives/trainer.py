@@ -29,7 +29,7 @@ class GammaModelTrainer:
         discriminator_lr: learning rate of the discriminator (GAN; default ``lr``).
         betas: Adam betas (GANs usually want ``(0.5, 0.9)``).
         tau: Polyak rate of the target network.
-        schedule: an optional :class:`DiscountSchedule` driving ``loss.gamma``.
+        schedule: an optional :class:`DiscountSchedule` driving ``loss.model_gamma``.
         grad_clip: optional max gradient norm.
 
     Example:
@@ -39,7 +39,7 @@ class GammaModelTrainer:
         >>> from torchrl_gamma import FlowGammaModel, GammaModelLoss
         >>> model = FlowGammaModel(3, 1, num_layers=2, hidden_sizes=(16,))
         >>> actor = TensorDictModule(torch.nn.Linear(3, 1), ["observation"], ["action"])
-        >>> trainer = GammaModelTrainer(GammaModelLoss(model, actor_network=actor, gamma=0.5))
+        >>> trainer = GammaModelTrainer(GammaModelLoss(model, actor_network=actor, model_gamma=0.5))
         >>> td = TensorDict({"observation": torch.randn(8, 3), "action": torch.randn(8, 1),
         ...                  ("next", "observation"): torch.randn(8, 3),
         ...                  ("next", "terminated"): torch.zeros(8, 1, dtype=torch.bool)}, [8])
@@ -52,7 +52,7 @@ class GammaModelTrainer:
         self,
         loss: GammaModelLoss,
         *,
-        lr: float = 1e-4,
+        lr: float = 1e-3,
         discriminator_lr: float | None = None,
         betas: tuple[float, float] = (0.9, 0.999),
         tau: float = 5e-3,

@@ -33,7 +33,7 @@ class ForeachSoftUpdate(SoftUpdate):
         >>> from torchrl_gamma import FlowGammaModel, GammaModelLoss
         >>> model = FlowGammaModel(2, 1, num_layers=1, hidden_sizes=(8,))
         >>> actor = TensorDictModule(torch.nn.Linear(2, 1), ["observation"], ["action"])
-        >>> loss = GammaModelLoss(model, actor_network=actor, gamma=0.5)
+        >>> loss = GammaModelLoss(model, actor_network=actor, model_gamma=0.5)
         >>> updater = ForeachSoftUpdate(loss, tau=0.5)
         >>> with torch.no_grad():
         ...     for p in loss.parameters():     # the γ-model's parameters move by +1 ...

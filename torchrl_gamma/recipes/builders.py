@@ -148,26 +148,26 @@ def make_gamma_trainer(
     num_samples: int,
     lr: float,
     tau: float,
-    burn_in_gamma: float,
+    burn_in_model_gamma: float,
     burn_in_steps: int,
     ramp_steps: int,
     gan: bool = False,
     device: torch.device | None = None,
 ) -> tuple[GammaModelLoss, GammaModelTrainer]:
     """Generative TD for ``model`` on-policy (a' ~ ``actor``), its discount ramped from
-    ``burn_in_gamma`` to ``model_gamma`` (:class:`DiscountSchedule`); Adam betas (0.5, 0.9)
+    ``burn_in_model_gamma`` to ``model_gamma`` (:class:`DiscountSchedule`); Adam betas (0.5, 0.9)
     for a GAN, (0.9, 0.999) otherwise."""
     loss = GammaModelLoss(
         model,
         actor_network=actor,
-        gamma=model_gamma,
+        model_gamma=model_gamma,
         objective=objective,
         sigma=sigma,
         num_samples=num_samples,
     ).to(device)
     schedule = DiscountSchedule(
         loss,
-        start=burn_in_gamma,
+        start=burn_in_model_gamma,
         end=model_gamma,
         burn_in_steps=burn_in_steps,
         ramp_steps=ramp_steps,
@@ -336,7 +336,7 @@ def _build_parts(cfg, env, device: torch.device) -> Parts:
         num_samples=gm.num_samples,
         lr=gm.lr,
         tau=gm.tau,
-        burn_in_gamma=gm.burn_in_gamma,
+        burn_in_model_gamma=gm.burn_in_model_gamma,
         burn_in_steps=gm.burn_in_steps,
         ramp_steps=gm.ramp_steps,
         gan=gm.type == "gan",

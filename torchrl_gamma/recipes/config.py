@@ -140,10 +140,10 @@ def _check_gmve(cfg) -> None:
             f"need 0 <= gmve.model_gamma <= optim.gamma < 1, got model_gamma={g}, gamma={gt}: "
             "a γ-model rollout can only be re-weighted to a longer horizon"
         )
-    if cfg.gamma_model.burn_in_gamma > g:
+    if cfg.gamma_model.burn_in_model_gamma > g:
         raise ConfigError(
-            f"gamma_model.burn_in_gamma ({cfg.gamma_model.burn_in_gamma}) must be <= "
-            f"gmve.model_gamma ({g}); set gamma_model.burn_in_gamma={g}"
+            f"gamma_model.burn_in_model_gamma ({cfg.gamma_model.burn_in_model_gamma}) must be <= "
+            f"gmve.model_gamma ({g}); set gamma_model.burn_in_model_gamma={g}"
         )
     if cfg.gmve.reward not in ("analytic", "learned"):
         raise ConfigError(f"gmve.reward must be analytic or learned, got {cfg.gmve.reward!r}")

@@ -27,10 +27,10 @@ class ExactGammaModel(GammaModelModule):
     ``log_prob`` is exact (``-inf`` off the support).
     """
 
-    def __init__(self, mdp: FiniteMDP, gamma: float, **kwargs) -> None:
+    def __init__(self, mdp: FiniteMDP, model_gamma: float, **kwargs) -> None:
         super().__init__(mdp.num_states, mdp.num_actions, **kwargs)
-        self.gamma = check_model_gamma(gamma, "gamma")
-        self.register_buffer("table", mdp.state_action_occupancy(gamma).float())  # [S, A, S]
+        self.model_gamma = check_model_gamma(model_gamma)
+        self.register_buffer("table", mdp.state_action_occupancy(model_gamma).float())  # [S, A, S]
 
     def _probs(self, observation, action):
         s, a = observation.argmax(-1), action.argmax(-1)
@@ -140,31 +140,32 @@ class FiniteMDP:
         """``r_π`` ``[S]``."""
         return (self.pi * self.R).sum(-1)
 
-    def _resolvent(self, gamma: float) -> torch.Tensor:
+    def _resolvent(self, discount: float) -> torch.Tensor:
         eye = torch.eye(self.num_states, dtype=torch.float64)
-        return torch.linalg.inv(eye - gamma * self.policy_transitions)
+        return torch.linalg.inv(eye - discount * self.policy_transitions)
 
-    def gamma_model_matrix(self, gamma: float) -> torch.Tensor:
+    def gamma_model_matrix(self, model_gamma: float) -> torch.Tensor:
         """State γ-model ``M = (1-γ) P_π (I - γ P_π)^{-1}`` ``[S, S]``."""
-        gamma = check_model_gamma(gamma, "gamma")
-        return (1 - gamma) * self.policy_transitions @ self._resolvent(gamma)
+        g = check_model_gamma(model_gamma)
+        return (1 - g) * self.policy_transitions @ self._resolvent(g)
 
-    def state_action_occupancy(self, gamma: float) -> torch.Tensor:
+    def state_action_occupancy(self, model_gamma: float) -> torch.Tensor:
         """``μ(·|s, a) = (1-γ) P(·|s, a) (I - γ P_π)^{-1}`` ``[S, A, S]``."""
-        gamma = check_model_gamma(gamma, "gamma")
-        return (1 - gamma) * self.P @ self._resolvent(gamma)
+        g = check_model_gamma(model_gamma)
+        return (1 - g) * self.P @ self._resolvent(g)
 
-    def values(self, value_gamma: float, convention: str = "departure") -> torch.Tensor:
-        """Exact ``V^π(γ̃)`` ``[S]`` under the given reward convention."""
-        check_discounts(0.0, value_gamma)
+    def values(self, gamma: float, convention: str = "departure") -> torch.Tensor:
+        """Exact ``V^π(γ̃)`` ``[S]`` at the value discount ``gamma`` under the given reward
+        convention."""
+        check_discounts(0.0, gamma)
         if convention == "departure":
-            return self._resolvent(value_gamma) @ self.policy_rewards
+            return self._resolvent(gamma) @ self.policy_rewards
         if convention == "arrival":
-            return self.policy_transitions @ self._resolvent(value_gamma) @ self.arrival_rewards
+            return self.policy_transitions @ self._resolvent(gamma) @ self.arrival_rewards
         raise ValueError(f"convention must be 'departure' or 'arrival', got {convention!r}")
 
     def expanded_value(
-        self, model_gamma, value_gamma, horizon, bootstrap, convention="departure"
+        self, model_gamma, gamma, horizon, bootstrap, convention="departure"
     ) -> torch.Tensor:
         """Closed form of the γ-MVE value with an exact γ-model (spec §4.3), ``[S]``.
 
@@ -173,8 +174,8 @@ class FiniteMDP:
         """
         from torchrl_gamma.functional import rollout_weights, terminal_weight
 
-        alpha = rollout_weights(model_gamma, value_gamma, horizon)
-        w_h = terminal_weight(model_gamma, value_gamma, horizon)
+        alpha = rollout_weights(model_gamma, gamma, horizon)
+        w_h = terminal_weight(model_gamma, gamma, horizon)
         M = self.gamma_model_matrix(model_gamma)
         V = torch.as_tensor(bootstrap, dtype=torch.float64)
         r = self.policy_rewards if convention == "departure" else self.arrival_rewards
@@ -184,14 +185,14 @@ class FiniteMDP:
             Mn = Mn @ M
             acc = acc + alpha[n] * (Mn @ r)
         if convention == "departure":
-            gt = value_gamma
-            return r + gt / (1 - gt) * acc + w_h * (Mn @ (V - r))
-        return acc / (1 - value_gamma) + w_h * (Mn @ V)
+            return r + gamma / (1 - gamma) * acc + w_h * (Mn @ (V - r))
+        return acc / (1 - gamma) + w_h * (Mn @ V)
 
     # -------------------------------------------------------------- modules
-    def gamma_model(self, gamma: float) -> ExactGammaModel:
-        """The exact γ-model as a :class:`GammaModelModule` (one-hot states and actions)."""
-        return ExactGammaModel(self, gamma)
+    def gamma_model(self, model_gamma: float) -> ExactGammaModel:
+        """The exact γ-model of discount ``model_gamma`` as a :class:`GammaModelModule`
+        (one-hot states and actions)."""
+        return ExactGammaModel(self, model_gamma)
 
     def actor(
         self, observation_key="observation", action_key="action", log_prob_key="action_log_prob"

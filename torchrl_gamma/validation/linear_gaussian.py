@@ -47,8 +47,8 @@ class LinearGaussianSystem:
     Example:
         >>> system = LinearGaussianSystem.default()
         >>> s, a = torch.zeros(4, 2), torch.zeros(4, 1)
-        >>> x = system.sample_occupancy(s, a, gamma=0.5, num_samples=10)
-        >>> x.shape, system.occupancy_log_prob(x, s, a, gamma=0.5).shape
+        >>> x = system.sample_occupancy(s, a, model_gamma=0.5, num_samples=10)
+        >>> x.shape, system.occupancy_log_prob(x, s, a, model_gamma=0.5).shape
         (torch.Size([10, 4, 2]), torch.Size([10, 4]))
     """
 
@@ -126,14 +126,14 @@ class LinearGaussianSystem:
 
     # ---------------------------------------------------------------- occupancy
     def occupancy_components(
-        self, observation, action, gamma: float, smoothing: float = 0.0, tol: float = 1e-8
+        self, observation, action, model_gamma: float, smoothing: float = 0.0, tol: float = 1e-8
     ):
         """Mixture weights ``[K]``, means ``[K, *B, D]`` and covariances ``[K, D, D]``.
 
         Delays are truncated where the remaining mass ``γ^K`` drops below ``tol``; the weights
         are renormalised over the kept delays.
         """
-        gamma = check_model_gamma(gamma, "gamma")
+        gamma = check_model_gamma(model_gamma)
         n = 1 if gamma == 0 else max(1, math.ceil(math.log(tol) / math.log(gamma)))
         weights = (1 - gamma) * gamma ** torch.arange(n, dtype=torch.float64)
         weights = weights / weights.sum()
@@ -148,9 +148,9 @@ class LinearGaussianSystem:
             cov = self.F @ cov @ self.F.T + self.Q
         return weights, torch.stack(means), torch.stack(covs)
 
-    def sample_occupancy(self, observation, action, gamma, num_samples, smoothing=0.0):
+    def sample_occupancy(self, observation, action, model_gamma, num_samples, smoothing=0.0):
         """Exact samples ``[S, *B, D]`` of the (smoothed) γ-occupancy."""
-        weights, means, covs = self.occupancy_components(observation, action, gamma, smoothing)
+        weights, means, covs = self.occupancy_components(observation, action, model_gamma, smoothing)
         batch = observation.shape[:-1]
         k = torch.multinomial(weights, num_samples * max(1, batch.numel()), replacement=True)
         k = k.reshape(num_samples, *batch)
@@ -164,9 +164,9 @@ class LinearGaussianSystem:
         x = mean + (chol[k] @ noise[..., None]).squeeze(-1)
         return x.to(observation.dtype)
 
-    def occupancy_log_prob(self, x, observation, action, gamma, smoothing=0.0):
+    def occupancy_log_prob(self, x, observation, action, model_gamma, smoothing=0.0):
         """log density of the (smoothed) γ-occupancy at ``x [S, *B, D]`` -> ``[S, *B]``."""
-        weights, means, covs = self.occupancy_components(observation, action, gamma, smoothing)
+        weights, means, covs = self.occupancy_components(observation, action, model_gamma, smoothing)
         comps = torch.distributions.MultivariateNormal(
             means,
             covariance_matrix=covs.reshape(len(covs), *([1] * (means.ndim - 2)), *covs.shape[1:]),

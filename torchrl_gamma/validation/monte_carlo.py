@@ -8,7 +8,7 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
-from torchrl_gamma._checks import check_model_gamma, check_positive_int
+from torchrl_gamma._checks import check_gamma, check_model_gamma, check_positive_int
 
 __all__ = [
     "STATE_SETTERS",
@@ -142,7 +142,7 @@ def monte_carlo_occupancy(
     policy: Callable[[np.ndarray], np.ndarray],
     states,
     actions,
-    gamma: float,
+    model_gamma: float,
     num_samples: int,
     *,
     seed: int = 0,
@@ -164,7 +164,7 @@ def monte_carlo_occupancy(
         policy: observations ``[n, obs_dim]`` -> actions ``[n, act_dim]`` (batched).
         states: ``[K, state_dim]`` simulator states to start from.
         actions: ``[K, act_dim]`` first actions.
-        gamma: the γ-model's discount.
+        model_gamma: the γ-model's discount γ.
         num_samples: samples per start.
         seed: seeds the delays and the env's resets.
         max_delay: cap on Δ (default: the 1 - 1e-6 quantile of Geom(1-γ)).
@@ -177,11 +177,11 @@ def monte_carlo_occupancy(
         >>> from torchrl_gamma.validation.monte_carlo import LinearGaussianEnv
         >>> env = LinearGaussianEnv()
         >>> x = monte_carlo_occupancy(env, lambda o: np.zeros((len(o), 1)), np.zeros((2, 2)),
-        ...                           np.zeros((2, 1)), gamma=0.5, num_samples=3)
+        ...                           np.zeros((2, 1)), model_gamma=0.5, num_samples=3)
         >>> x.shape
         (2, 3, 2)
     """
-    gamma = check_model_gamma(gamma, "gamma")
+    gamma = check_model_gamma(model_gamma)
     num_samples = check_positive_int(num_samples, "num_samples")
     states, actions = np.asarray(states), np.asarray(actions)
     if len(states) != len(actions):
@@ -222,7 +222,7 @@ def monte_carlo_value(
         >>> float(q[0]), float(se[0])  # upright and still: no cost, ever
         (0.0, 0.0)
     """
-    gamma = check_model_gamma(gamma, "gamma")
+    gamma = check_gamma(gamma)
     num_rollouts = check_positive_int(num_rollouts, "num_rollouts")
     states, actions = np.asarray(states), np.asarray(actions)
     horizon = 1 if gamma == 0 else int(np.ceil(np.log(tolerance) / np.log(gamma)))

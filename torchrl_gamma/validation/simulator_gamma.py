@@ -39,7 +39,7 @@ class SimulatorGammaModel(GammaModelModule):
     Args:
         env: ``"pendulum"``, ``"mountaincar"`` or ``"acrobot"`` (the continuous Acrobot).
         actor: a TorchRL actor reading ``observation_key`` and writing ``action_key``.
-        gamma: the γ-model's discount γ ∈ [0, 1) (γ = 0: one exact simulator step).
+        model_gamma: the γ-model's discount γ ∈ [0, 1) (γ = 0: one exact simulator step).
         max_delay: cap on Δ (default: the smallest cap with P(Δ > cap) = γ^cap ≤ 1e-9).
         observation_key, action_key: keys the actor reads and writes.
 
@@ -47,7 +47,7 @@ class SimulatorGammaModel(GammaModelModule):
         >>> import torch
         >>> from tensordict.nn import TensorDictModule
         >>> actor = TensorDictModule(torch.nn.Linear(3, 1), ["observation"], ["action"])
-        >>> oracle = SimulatorGammaModel("pendulum", actor, gamma=0.9)
+        >>> oracle = SimulatorGammaModel("pendulum", actor, model_gamma=0.9)
         >>> obs = torch.tensor([[1.0, 0.0, 0.0]])          # upright (θ = 0), at rest
         >>> oracle.sample(obs, torch.zeros(1, 1), num_samples=16).shape
         torch.Size([16, 1, 3])
@@ -57,7 +57,7 @@ class SimulatorGammaModel(GammaModelModule):
         self,
         env: str,
         actor: TensorDictModuleBase,
-        gamma: float,
+        model_gamma: float,
         *,
         max_delay: int | None = None,
         observation_key: NestedKey = "observation",
@@ -75,19 +75,19 @@ class SimulatorGammaModel(GammaModelModule):
         super().__init__(dyn.observation_dim, dyn.action_dim, validate_args=False)
         self.env = env
         self.dynamics = dyn
-        self.gamma = check_model_gamma(gamma, "gamma")
+        self.model_gamma = check_model_gamma(model_gamma)
         if max_delay is None:
-            max_delay = 1 if self.gamma == 0 else math.ceil(math.log(1e-9) / math.log(self.gamma))
+            max_delay = 1 if self.model_gamma == 0 else math.ceil(math.log(1e-9) / math.log(self.model_gamma))
         self.max_delay = check_positive_int(max_delay, "max_delay")
         self.observation_key, self.action_key = observation_key, action_key
         self.__dict__["actor"] = actor  # by reference: not a submodule, no parameters here
 
     def delays(self, n: int, device=None) -> torch.Tensor:
         """``[n]`` int64 delays Δ ~ Geom(1-γ) on {1, 2, ...}, capped at ``max_delay``."""
-        if self.gamma == 0:
+        if self.model_gamma == 0:
             return torch.ones(n, dtype=torch.int64, device=device)
         u = torch.rand(n, dtype=torch.float64, device=device).clamp_min(1e-300)
-        delay = torch.floor(torch.log(u) / math.log(self.gamma)).long() + 1  # inverse CDF
+        delay = torch.floor(torch.log(u) / math.log(self.model_gamma)).long() + 1  # inverse CDF
         return delay.clamp(1, self.max_delay)
 
     def _policy(self, observation: torch.Tensor) -> torch.Tensor:
@@ -117,4 +117,4 @@ class SimulatorGammaModel(GammaModelModule):
         return dyn.observation(state).to(observation.dtype).reshape(num_samples, n, -1)
 
     def extra_repr(self) -> str:
-        return f"env={self.env!r}, gamma={self.gamma}, max_delay={self.max_delay}"
+        return f"env={self.env!r}, model_gamma={self.model_gamma}, max_delay={self.max_delay}"

@@ -171,7 +171,7 @@ class GammaExpansionMixin:
                     rewards[..., :h].expand(k, *rewards.shape[:-1], h),
                     values[..., i],
                     model_gamma=self.model_gamma,
-                    value_gamma=float(self.gamma),
+                    gamma=float(self.gamma),
                     convention=self.reward_convention,
                     first_reward=first_reward,
                     step_bonus=None if bonus is None else bonus[..., :h],

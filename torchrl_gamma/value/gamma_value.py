@@ -49,7 +49,7 @@ class GammaModelValue(TensorDictModuleBase):
     .. math:: Q(s, a) = \sum_{t\ge0}\gamma^t E[r_e(s_{t+1})]
               = \frac{1}{1-\gamma}\, E_{s_e\sim\mu(\cdot|s,a)}[r_e(s_e)].
 
-    *Longer horizon* γ̃ > γ (``value_gamma``): M rollouts s^n ~ μ(·|s^{n-1}, a^{n-1}),
+    *Longer horizon* γ̃ > γ (``gamma``): M rollouts s^n ~ μ(·|s^{n-1}, a^{n-1}),
     a^n ~ π(s^n) of H steps from s^0 = s, a^0 = a, whose laws μ_n mix into
     μ(·|s, a; γ̃) = Σ_n α_n μ_n (Theorem 1); the weight beyond step H is
     Σ_{n>H} α_n μ_n = w_H E_{s^H}[μ(·|s^H, a^H; γ̃)] (α_{H+n} = w_H α_n), which a state value
@@ -92,7 +92,7 @@ class GammaModelValue(TensorDictModuleBase):
         reward_network: reads ``observation`` (and ``action``), writes ``reward`` ``[*, K]``:
             K reward columns (``[*, 1]`` for one reward). Departure: r(s, a); arrival: r_e(s).
         model_gamma: the γ-model's discount γ ∈ [0, 1).
-        value_gamma: the value's discount γ̃ ∈ [γ, 1); ``None`` (default) means γ.
+        gamma: the value's discount γ̃ ∈ [γ, 1); ``None`` (default) means γ.
         horizon: γ-model rollout steps H >= 0; must be >= 1 when γ̃ > γ (re-weighting needs a
             rollout), ignored when γ̃ = γ (one step carries all the weight).
         value_network: a state value V at γ̃, under ``reward_convention``, reading
@@ -158,7 +158,7 @@ class GammaModelValue(TensorDictModuleBase):
         reward_network: TensorDictModuleBase,
         *,
         model_gamma: float,
-        value_gamma: float | None = None,
+        gamma: float | None = None,
         horizon: int = 0,
         value_network: TensorDictModuleBase | None = None,
         num_samples: int = 64,
@@ -171,20 +171,20 @@ class GammaModelValue(TensorDictModuleBase):
             )
         _check_module(actor_network, "actor_network")
         _check_module(reward_network, "reward_network")
-        g, gt = check_discounts(model_gamma, model_gamma if value_gamma is None else value_gamma)
+        g, gt = check_discounts(model_gamma, model_gamma if gamma is None else gamma)
         horizon = check_nonneg_int(horizon, "horizon")
         if gt > g and horizon == 0:
             raise ValueError(
-                f"value_gamma={value_gamma!r} > model_gamma={model_gamma!r} re-weights a "
+                f"gamma={gamma!r} > model_gamma={model_gamma!r} re-weights a "
                 "γ-model rollout (Theorem 1), which horizon=0 does not draw: pass horizon >= 1 "
-                "(and a value_network for the tail), or value_gamma=None for γ̃ = γ"
+                "(and a value_network for the tail), or gamma=None for γ̃ = γ"
             )
         if gt > g and value_network is None:
             w_h = float(terminal_weight(g, gt, horizon))
             raise ValueError(
-                f"value_gamma={value_gamma!r} > model_gamma={model_gamma!r} with "
+                f"gamma={gamma!r} > model_gamma={model_gamma!r} with "
                 f"horizon={horizon} leaves the weight w_H = {w_h:.3g} on the tail: pass "
-                "value_network, a state value at value_gamma writing one column per reward"
+                "value_network, a state value at gamma writing one column per reward"
             )
         if value_network is not None:
             _check_module(value_network, "value_network")
@@ -192,7 +192,7 @@ class GammaModelValue(TensorDictModuleBase):
             raise ValueError(
                 f"reward_convention must be one of {CONVENTIONS}, got {reward_convention!r}"
             )
-        self.model_gamma, self.value_gamma, self.horizon = g, gt, horizon
+        self.model_gamma, self.gamma, self.horizon = g, gt, horizon
         self.num_samples = check_positive_int(num_samples, "num_samples")
         self.reward_convention = reward_convention
         self.__dict__["gamma_model"] = gamma_model
@@ -225,7 +225,7 @@ class GammaModelValue(TensorDictModuleBase):
     def action_value(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Q(s, a) ``[*B, K]`` of ``observation [*B, obs_dim]`` and ``action [*B, act_dim]``."""
         keys = self.tensor_keys
-        reweight = self.value_gamma > self.model_gamma
+        reweight = self.gamma > self.model_gamma
         rollout = gamma_rollout(
             self.gamma_model,
             self.actor_network,
@@ -260,7 +260,7 @@ class GammaModelValue(TensorDictModuleBase):
             rewards.mean(0).movedim(-1, -2),  # E_{μ_n}[r]: [*B, K, H]
             tail,
             model_gamma=self.model_gamma,
-            value_gamma=self.value_gamma,
+            gamma=self.gamma,
             convention=self.reward_convention,
             first_reward=first_reward,
         )
@@ -291,7 +291,7 @@ class GammaModelValue(TensorDictModuleBase):
 
     def extra_repr(self) -> str:
         return (
-            f"model_gamma={self.model_gamma}, value_gamma={self.value_gamma}, "
+            f"model_gamma={self.model_gamma}, gamma={self.gamma}, "
             f"horizon={self.horizon}, num_samples={self.num_samples}, "
             f"reward_convention={self.reward_convention!r}"
         )

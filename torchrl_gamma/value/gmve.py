@@ -197,15 +197,15 @@ class GammaMVEEstimator(GammaExpansionMixin, TD0Estimator):
         gamma: float = 0.99,
         model_gamma: float,
         horizon: int = 1,
-        num_samples: int = 1,
+        num_samples: int = 4,
         reward_convention: str = "departure",
         entropy_coef: float | Callable[[], torch.Tensor] = 0.0,
         td0_weight: float = 0.0,
-        horizon_weighting: str | Sequence[float] | Callable = "last",
+        horizon_weighting: str | Sequence[float] | Callable = "inverse_variance",
         differentiable: bool = False,
         device: torch.device | None = None,
     ) -> None:
-        model_gamma, gamma = self._check_gammas(model_gamma, gamma)
+        model_gamma, gamma = check_discounts(model_gamma, gamma)
         if not isinstance(gamma_model, GammaModelModule):
             raise ValueError(
                 f"gamma_model must be a GammaModelModule, got {type(gamma_model).__name__}"
@@ -265,13 +265,6 @@ class GammaMVEEstimator(GammaExpansionMixin, TD0Estimator):
     def horizon_weighting(self, value) -> None:
         self.__dict__["_horizon_weighting"] = check_horizon_weighting(value)
 
-    @staticmethod
-    def _check_gammas(model_gamma, gamma):
-        try:
-            return check_discounts(model_gamma, gamma)
-        except ValueError as err:  # rename for this API: γ̃ is TorchRL's `gamma` here
-            raise ValueError(str(err).replace("value_gamma", "gamma")) from None
-
     def _check_networks(self) -> None:
         obs, act = self.tensor_keys.observation, self.tensor_keys.action
         checks = [
@@ -309,11 +302,11 @@ class GammaMVEEstimator(GammaExpansionMixin, TD0Estimator):
         gamma_model: GammaModelModule,
         reward_network: TensorDictModuleBase,
         model_gamma: float,
-        horizon: int,
-        num_samples: int = 1,
+        horizon: int = 1,
+        num_samples: int = 4,
         reward_convention: str = "departure",
         gamma: float | None = None,
-        horizon_weighting: str | Sequence[float] | Callable = "last",
+        horizon_weighting: str | Sequence[float] | Callable = "inverse_variance",
     ) -> GammaMVEEstimator:
         """Build the estimator from a TorchRL ``SACLoss`` (version 1 or 2).
 

@@ -12,6 +12,6 @@ num_samples: 1
 sigma: 0.1
 lr: 1.0e-3
 tau: 0.005
-burn_in_gamma: 0.5
+burn_in_model_gamma: 0.5
 burn_in_steps: 1000
 ramp_steps: 1000

@@ -3,4 +3,4 @@
 # env (Pendulum, MountainCar, continuous Acrobot) under the live actor. Nothing is trained:
 #   python recipes/sac_gmve.py gamma_model=simulator
 type: simulator
-burn_in_gamma: 0.0        # (unused: no training; kept for the config's shared checks)
+burn_in_model_gamma: 0.0        # (unused: no training; kept for the config's shared checks)
