@@ -4,6 +4,7 @@
     python recipes/sac_gmve.py env=reacher gmve.reward=learned gmve.horizon=3 seed=2
     python recipes/sac_gmve.py +preset=mve              # MVE baseline (γ = 0, Gaussian model)
     python recipes/sac_gmve.py resume=true              # continue a stopped run
+    python -m recipes.sac_gmve                          # the same, as a module (checkout's root)
 
 Algorithm 3, as this file runs it: collect ``collector.frames_per_batch`` steps into the replay
 buffer; then, for each gradient step (:func:`update`), train the γ-model by generative TD

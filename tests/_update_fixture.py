@@ -22,6 +22,18 @@ ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("RL_WARNINGS", "False")
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "update_golden.json"
+# metric names the golden file was recorded under -> today's: GammaModelLoss's diagnostic
+# "gamma" is now "model_gamma" (the γ-model's discount; "gamma" is the value discount γ̃)
+RENAMED_METRICS = {"gamma_model/gamma": "gamma_model/model_gamma"}
+
+
+def load_golden() -> dict[str, list[dict[str, float]]]:
+    """``GOLDEN``'s recorded metrics, under today's metric names (:data:`RENAMED_METRICS`)."""
+    golden = json.loads(GOLDEN.read_text())
+    return {
+        case: [{RENAMED_METRICS.get(k, k): v for k, v in step.items()} for step in steps]
+        for case, steps in golden.items()
+    }
 
 # name -> (config name, overrides, number of updates)
 CASES = {
@@ -37,7 +49,7 @@ CASES = {
 # The recipe's defaults when the metrics were recorded, pinned (a case's own overrides come later
 # and win): the γ-MVE value with one sample, TorchRL's Huber critic loss.
 COMMON = [
-    "gmve.horizon_weighting=none",
+    "gmve.horizon_weighting=last",
     "gmve.num_samples=1",
     "optim.loss_function=smooth_l1",
     "gmve.warmup_updates=2",

@@ -1,13 +1,11 @@
 """`compile=true`: γ-model kernels trace whole, the recipe's compiled update does not recompile
 after its warm-up, and a compiled update gives the recorded (eager) losses."""
 
-import json
-
 import pytest
 import torch
 import torch._dynamo
 import torch._dynamo.utils as dynamo_utils
-from _update_fixture import GOLDEN, build, recorded_updates
+from _update_fixture import build, load_golden, recorded_updates
 
 from torchrl_gamma import (
     FlowGammaModel,
@@ -85,7 +83,7 @@ def test_compiled_recipe_update_does_not_recompile_after_warmup(sac_loss):
 def test_inductor_compiled_update_gives_the_recorded_losses():
     """Inductor-compiled kernels and SAC loss, eager random draws: the golden losses to float
     rounding (the cold compilation costs about a minute on 2 CPU cores)."""
-    golden = json.loads(GOLDEN.read_text())["gmve_flow"]
+    golden = load_golden()["gmve_flow"]
     got = recorded_updates("gmve_flow", compile_backend="inductor")
     for step, (g, w) in enumerate(zip(got, golden, strict=True)):
         for key in w:

@@ -93,13 +93,13 @@ class AnalyticField(FlowMatchingGammaModel):
         return gaussian_marginal_velocity(u, t.expand(*u.shape[:-1], 1), self.M, self.S)
 
 
-def _loss(objective, model=None, num_samples=20_000, sigma=0.1, gamma=0.9):
+def _loss(objective, model=None, num_samples=20_000, sigma=0.1, model_gamma=0.9):
     model = model or AnalyticField(2, 1, hidden_sizes=(4,), num_steps=50, validate_args=False)
     actor = TensorDictModule(torch.nn.Linear(2, 1), ["observation"], ["action"])
     return GammaModelLoss(
         model,
         actor_network=actor,
-        gamma=gamma,
+        model_gamma=model_gamma,
         objective=objective,
         sigma=sigma,
         num_samples=num_samples,

@@ -9,6 +9,7 @@ from torchrl.objectives import SoftUpdate
 from torchrl_gamma import (
     DiscountSchedule,
     FlowGammaModel,
+    FlowMatchingGammaModel,
     GammaModelLoss,
     GammaModelModule,
     GANGammaModel,
@@ -23,6 +24,10 @@ def flow():
 
 def gan():
     return GANGammaModel(OBS, ACT, hidden_sizes=(16,), noise_dim=3)
+
+
+def flow_matching():
+    return FlowMatchingGammaModel(OBS, ACT, hidden_sizes=(16,))
 
 
 def actor():
@@ -55,7 +60,7 @@ CASES = [
 @pytest.mark.parametrize("make,objective", CASES)
 def test_output_keys(make, objective):
     loss = GammaModelLoss(
-        make(), actor_network=actor(), gamma=0.8, objective=objective, num_samples=4
+        make(), actor_network=actor(), model_gamma=0.8, objective=objective, num_samples=4
     )
     out = loss(batch())
     assert out.batch_size == ()
@@ -65,12 +70,12 @@ def test_output_keys(make, objective):
         assert value.shape == () and torch.isfinite(value), key
         if not key.startswith("loss_"):
             assert not value.requires_grad, key  # diagnostics are detached
-    assert float(out["gamma"]) == pytest.approx(0.8)
+    assert float(out["model_gamma"]) == pytest.approx(0.8)
 
 
 @pytest.mark.parametrize("shape", [(6,), (3, 4)])
 def test_any_batch_shape(shape):
-    loss = GammaModelLoss(flow(), actor_network=actor(), gamma=0.5, objective="mle")
+    loss = GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.5, objective="mle")
     assert torch.isfinite(loss(batch(shape=shape))["loss_gamma_model"])
 
 
@@ -81,7 +86,7 @@ def _grads(module):
 @pytest.mark.parametrize("objective", ["density", "mle"])
 def test_gradients_reach_exactly_the_gamma_model(objective):
     model, pi = flow(), actor()
-    loss = GammaModelLoss(model, actor_network=pi, gamma=0.8, objective=objective)
+    loss = GammaModelLoss(model, actor_network=pi, model_gamma=0.8, objective=objective)
     # loss.parameters() are the γ-model's, and the actor's are not among them
     assert {id(p) for p in loss.parameters()} == {id(p) for p in model.parameters()}
     loss(batch(32))["loss_gamma_model"].backward()
@@ -96,7 +101,7 @@ def test_gradients_reach_exactly_the_gamma_model(objective):
 @pytest.mark.parametrize("objective", ["gan", "lsgan"])
 def test_gan_generator_and_discriminator_losses_are_separable(objective):
     model, pi = gan(), actor()
-    loss = GammaModelLoss(model, actor_network=pi, gamma=0.8, objective=objective, num_samples=4)
+    loss = GammaModelLoss(model, actor_network=pi, model_gamma=0.8, objective=objective, num_samples=4)
     out = loss(batch(16))
     out["loss_gamma_model"].backward(retain_graph=True)
     assert all(g is not None and g.abs().sum() > 0 for g in _grads(model.generator).values())
@@ -111,7 +116,7 @@ def test_gan_generator_and_discriminator_losses_are_separable(objective):
 
 def test_soft_update_moves_the_targets_and_only_them():
     model = flow()
-    loss = GammaModelLoss(model, actor_network=actor(), gamma=0.8, objective="mle")
+    loss = GammaModelLoss(model, actor_network=actor(), model_gamma=0.8, objective="mle")
     updater = SoftUpdate(loss, tau=0.5)
     before = loss.target_gamma_model_params.clone()
     # at construction the target is a copy of the model, not the same tensors
@@ -136,7 +141,7 @@ def test_soft_update_moves_the_targets_and_only_them():
 
 def test_target_network_is_used_for_bootstrap():
     """Changing only the target parameters changes the bootstrapped samples."""
-    loss = GammaModelLoss(flow(), actor_network=actor(), gamma=0.99, objective="mle")
+    loss = GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.99, objective="mle")
     s2, a2 = torch.randn(10, OBS), torch.randn(10, ACT)
     w = torch.ones(10) * 0.99
     torch.manual_seed(0)
@@ -169,7 +174,7 @@ def test_terminated_rows_put_all_target_mass_on_single_step():
     terminated = torch.tensor([True, False] * 8)[:, None]
     td = batch(16, terminated=terminated)
     loss = GammaModelLoss(
-        FarAway(OBS, ACT), actor_network=actor(), gamma=0.9, objective="gan", num_samples=400
+        FarAway(OBS, ACT), actor_network=actor(), model_gamma=0.9, objective="gan", num_samples=400
     )
     obs, act, s2, term = loss._read(td)
     weight = torch.where(term, 0.0, 0.9)
@@ -187,7 +192,7 @@ def test_truncated_rows_bootstrap():
     td = batch(200)
     td["next", "truncated"] = torch.ones(200, 1, dtype=torch.bool)
     loss = GammaModelLoss(
-        FarAway(OBS, ACT), actor_network=actor(), gamma=0.9, objective="gan", num_samples=8
+        FarAway(OBS, ACT), actor_network=actor(), model_gamma=0.9, objective="gan", num_samples=8
     )
     out = loss(td)
     assert 0.85 < float(out["bootstrap_fraction"]) < 0.95
@@ -197,7 +202,7 @@ def test_density_objective_targets_the_mixture_log_density():
     """With the model equal to the target, the regression error is the mixture's log-ratio."""
     torch.manual_seed(0)
     model = flow()
-    loss = GammaModelLoss(model, actor_network=actor(), gamma=0.0, objective="density")
+    loss = GammaModelLoss(model, actor_network=actor(), model_gamma=0.0, objective="density")
     td = batch(64)
     obs, act, s2, _ = loss._read(td)
     # γ = 0: the target is exactly N(s', σ²I) and points are drawn from it
@@ -211,18 +216,31 @@ def test_density_objective_targets_the_mixture_log_density():
 
 
 def test_sample_gamma_sets_the_sampling_mixture():
-    loss = GammaModelLoss(
-        FarAway(OBS, ACT), actor_network=actor(), gamma=0.9, objective="gan", num_samples=64
+    # None (default): the density objective samples from the mixture at the current model_gamma
+    # (2000 rows: the bootstrap fractions' stds are <= 0.011, the bounds >= 4.5 of them)
+    torch.manual_seed(0)
+    loss = GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.9, objective="density")
+    assert loss.sample_gamma is None
+    assert 0.87 < float(loss(batch(2000))["bootstrap_fraction"]) < 0.93
+    loss.model_gamma = 0.5  # e.g. set by a DiscountSchedule
+    assert 0.45 < float(loss(batch(2000))["bootstrap_fraction"]) < 0.55
+    # a float stays fixed whatever model_gamma does
+    fixed = GammaModelLoss(
+        flow(), actor_network=actor(), model_gamma=0.9, objective="density", sample_gamma=0.3
     )
-    assert float(loss.sample_gamma) == pytest.approx(0.9)
-    loss.gamma = 0.5
-    assert float(loss.sample_gamma) == pytest.approx(0.5)  # follows gamma by default
-    model = flow()
-    fixed = GammaModelLoss(model, actor_network=actor(), gamma=0.9, sample_gamma=0.3)
-    fixed.gamma = 0.5
-    assert float(fixed.sample_gamma) == pytest.approx(0.3)
-    out = fixed(batch(400))
+    fixed.model_gamma = 0.5
+    assert fixed.sample_gamma == pytest.approx(0.3) and "sample_gamma" not in fixed.state_dict()
+    out = fixed(batch(2000))
     assert 0.25 < float(out["bootstrap_fraction"]) < 0.35
+
+
+@pytest.mark.parametrize("objective", ["mle", "gan", "td_cfm"])
+def test_sample_gamma_is_refused_outside_the_density_objective(objective):
+    make = {"mle": flow, "gan": gan, "td_cfm": flow_matching}[objective]
+    with pytest.raises(ValueError, match="sample_gamma sets the density objective's sampling"):
+        GammaModelLoss(
+            make(), actor_network=actor(), model_gamma=0.9, objective=objective, sample_gamma=0.3
+        )
 
 
 def test_actor_samples_randomly_inside_forward():
@@ -236,14 +254,14 @@ def test_actor_samples_randomly_inside_forward():
         in_keys=["loc", "scale"],
         distribution_class=TanhNormal,
     )
-    loss = GammaModelLoss(flow(), actor_network=pi, gamma=0.5, objective="mle")
+    loss = GammaModelLoss(flow(), actor_network=pi, model_gamma=0.5, objective="mle")
     s2 = torch.zeros(100, OBS)
     a = loss.next_action(s2)
     assert a.std(0).min() > 0.05
 
 
 def test_set_keys_and_unknown_keys():
-    loss = GammaModelLoss(flow(), actor_network=actor(), gamma=0.5, objective="mle")
+    loss = GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.5, objective="mle")
     assert loss.tensor_keys.observation == "observation"
     assert loss.tensor_keys.action == "action"
     assert loss.tensor_keys.next_observation == ("next", "observation")
@@ -262,14 +280,17 @@ def test_set_keys_and_unknown_keys():
     "kwargs,match",
     [
         ({"objective": "wasserstein"}, r"objective must be one of .*got 'wasserstein'"),
-        ({"gamma": 1.0}, r"gamma .* must lie in \[0, 1\), got 1.0"),
+        ({"model_gamma": 1.0}, r"model_gamma .* must lie in \[0, 1\), got 1.0"),
         ({"sigma": 0.0}, r"sigma .* must be > 0, got 0.0"),
         ({"num_samples": 0}, r"num_samples must be >= 1, got 0"),
-        ({"sample_gamma": -0.5}, r"sample_gamma .* must lie in \[0, 1\)"),
+        (
+            {"objective": "density", "sample_gamma": -0.5},
+            r"sample_gamma .* must lie in \[0, 1\)",
+        ),
     ],
 )
 def test_bad_configuration_raises(kwargs, match):
-    args = dict(actor_network=actor(), gamma=0.5, objective="mle")
+    args = dict(actor_network=actor(), model_gamma=0.5, objective="mle")
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         GammaModelLoss(flow(), **args)
@@ -278,42 +299,44 @@ def test_bad_configuration_raises(kwargs, match):
 @pytest.mark.parametrize("objective", ["density", "mle"])
 def test_density_objectives_refuse_models_without_density(objective):
     with pytest.raises(ValueError, match=f"objective '{objective}' needs a γ-model with a density"):
-        GammaModelLoss(gan(), actor_network=actor(), gamma=0.5, objective=objective)
+        GammaModelLoss(gan(), actor_network=actor(), model_gamma=0.5, objective=objective)
 
 
 @pytest.mark.parametrize("objective", ["gan", "lsgan"])
 def test_gan_objectives_refuse_models_without_discriminator(objective):
     with pytest.raises(ValueError, match="needs a γ-model with a discriminator"):
-        GammaModelLoss(flow(), actor_network=actor(), gamma=0.5, objective=objective)
+        GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.5, objective=objective)
 
 
 def test_loss_defaults_paper_samples_per_pair():
-    assert GammaModelLoss(flow(), actor_network=actor(), gamma=0.5).num_samples == 1
+    default = GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.5)
+    assert default.objective == "mle" and default.num_samples == 1 and default.sample_gamma is None
     assert (
-        GammaModelLoss(gan(), actor_network=actor(), gamma=0.5, objective="gan").num_samples == 512
+        GammaModelLoss(gan(), actor_network=actor(), model_gamma=0.5, objective="gan").num_samples == 512
     )
 
 
-def test_gamma_is_a_buffer_saved_in_state_dict():
-    loss = GammaModelLoss(flow(), actor_network=actor(), gamma=0.5, objective="mle")
-    loss.gamma = 0.75
-    assert isinstance(loss.gamma, torch.Tensor) and float(loss.gamma) == 0.75
+def test_model_gamma_is_a_buffer_saved_in_state_dict():
+    loss = GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.5, objective="mle")
+    loss.model_gamma = 0.75
+    assert isinstance(loss.model_gamma, torch.Tensor) and float(loss.model_gamma) == 0.75
     state = loss.state_dict()
-    other = GammaModelLoss(flow(), actor_network=actor(), gamma=0.1, objective="mle")
+    assert "model_gamma" in state and "gamma" not in state and "sample_gamma" not in state
+    other = GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.1, objective="mle")
     other.load_state_dict(state)
-    assert float(other.gamma) == 0.75
+    assert float(other.model_gamma) == 0.75
 
 
 def test_discount_schedule_drives_the_loss():
-    loss = GammaModelLoss(flow(), actor_network=actor(), gamma=0.99, objective="mle")
+    loss = GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.99, objective="mle")
     schedule = DiscountSchedule(loss, start=0.5, end=0.99, burn_in_steps=3, ramp_steps=2)
-    assert float(loss.gamma) == 0.5
+    assert float(loss.model_gamma) == 0.5
     seen = [schedule.step() for _ in range(7)]
     assert seen == pytest.approx([0.5, 0.5, 0.5, 0.5, 0.745, 0.99, 0.99])
-    assert float(loss.gamma) == pytest.approx(0.99)
+    assert float(loss.model_gamma) == pytest.approx(0.99)
     resumed = DiscountSchedule(loss, start=0.5, end=0.99, burn_in_steps=3, ramp_steps=2)
     resumed.load_state_dict(schedule.state_dict())
-    assert float(loss.gamma) == pytest.approx(0.99) and resumed.step() == pytest.approx(0.99)
+    assert float(loss.model_gamma) == pytest.approx(0.99) and resumed.step() == pytest.approx(0.99)
     with pytest.raises(ValueError, match=r"end .* must lie in \[0, 1\)"):
         DiscountSchedule(loss, start=0.5, end=1.0, burn_in_steps=1)
 
@@ -323,7 +346,7 @@ def test_trainer_steps_model_and_target():
     from torchrl_gamma import GammaModelTrainer
 
     model = flow()
-    loss = GammaModelLoss(model, actor_network=actor(), gamma=0.8, objective="mle")
+    loss = GammaModelLoss(model, actor_network=actor(), model_gamma=0.8, objective="mle")
     trainer = GammaModelTrainer(loss, lr=1e-2, tau=0.5)
     before = {k: v.clone() for k, v in model.state_dict().items()}
     target_before = loss.target_gamma_model_params.clone()
@@ -347,7 +370,7 @@ def test_trainer_gan_uses_two_optimizers():
     from torchrl_gamma import GammaModelTrainer
 
     model = gan()
-    loss = GammaModelLoss(model, actor_network=actor(), gamma=0.8, objective="gan", num_samples=4)
+    loss = GammaModelLoss(model, actor_network=actor(), model_gamma=0.8, objective="gan", num_samples=4)
     trainer = GammaModelTrainer(loss, lr=1e-2, discriminator_lr=1e-3, betas=(0.5, 0.9))
     gen = {id(p) for g in trainer.optimizer.param_groups for p in g["params"]}
     disc = {id(p) for g in trainer.discriminator_optimizer.param_groups for p in g["params"]}
@@ -366,23 +389,23 @@ def test_trainer_gan_uses_two_optimizers():
 def test_trainer_state_dict_round_trip_and_schedule():
     from torchrl_gamma import GammaModelTrainer
 
-    loss = GammaModelLoss(flow(), actor_network=actor(), gamma=0.9, objective="mle")
+    loss = GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.9, objective="mle")
     schedule = DiscountSchedule(loss, start=0.5, end=0.9, burn_in_steps=1, ramp_steps=2)
     trainer = GammaModelTrainer(loss, schedule=schedule)
     seen = []
     for _ in range(4):
         trainer.step(batch(8))
-        seen.append(float(loss.gamma))
+        seen.append(float(loss.model_gamma))
     assert seen == pytest.approx([0.5, 0.5, 0.7, 0.9])
     state = trainer.state_dict()
-    loss2 = GammaModelLoss(flow(), actor_network=actor(), gamma=0.9, objective="mle")
+    loss2 = GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.9, objective="mle")
     loss2.load_state_dict(loss.state_dict())
     trainer2 = GammaModelTrainer(
         loss2, schedule=DiscountSchedule(loss2, start=0.5, end=0.9, burn_in_steps=1, ramp_steps=2)
     )
     trainer2.load_state_dict(state)
     assert trainer2.num_updates == 4 and trainer2.schedule.step_count == 4
-    assert float(loss2.gamma) == pytest.approx(0.9)
+    assert float(loss2.model_gamma) == pytest.approx(0.9)
     assert (
         trainer2.optimizer.state_dict()["state"].keys()
         == trainer.optimizer.state_dict()["state"].keys()
@@ -392,7 +415,7 @@ def test_trainer_state_dict_round_trip_and_schedule():
 def test_trainer_bad_arguments():
     from torchrl_gamma import GammaModelTrainer
 
-    loss = GammaModelLoss(flow(), actor_network=actor(), gamma=0.9, objective="mle")
+    loss = GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.9, objective="mle")
     with pytest.raises(ValueError, match=r"tau must be in \(0, 1\], got 0"):
         GammaModelTrainer(loss, tau=0)
     with pytest.raises(ValueError, match="loss must be a GammaModelLoss"):

@@ -55,7 +55,7 @@ def evaluation_set(system, gamma, seed=1234):
 def train(
     model,
     objective,
-    gamma,
+    model_gamma,
     steps,
     *,
     tau,
@@ -70,7 +70,7 @@ def train(
     loss = GammaModelLoss(
         model,
         actor_network=system.actor(),
-        gamma=gamma,
+        model_gamma=model_gamma,
         objective=objective,
         sigma=SIGMA,
         num_samples=num_samples,
@@ -83,8 +83,9 @@ def train(
 
 
 def small_flow():
+    # delta=False: the absolute targets the budgets and tolerances were measured with
     return FlowGammaModel(
-        2, 1, num_layers=4, num_bins=8, hidden_sizes=(64, 64), validate_args=False
+        2, 1, num_layers=4, num_bins=8, hidden_sizes=(64, 64), delta=False, validate_args=False
     )
 
 
@@ -231,7 +232,8 @@ def test_gan_moves_moments_to_the_truth(objective, steps):
     1,000 updates 0.084 against 0.053 with 64; lsgan at 1,500 0.052 against 0.045).
     """
     torch.manual_seed(0)
-    model = GANGammaModel(2, 1, hidden_sizes=(64, 64), validate_args=False)
+    # delta=False: the absolute targets the budgets and tolerances were measured with
+    model = GANGammaModel(2, 1, hidden_sizes=(64, 64), delta=False, validate_args=False)
     system = LinearGaussianSystem.default()
     s, a, x = evaluation_set(system, 0.5)
     _, _, x_nb = evaluation_set(system, 0.7)  # the same start pairs

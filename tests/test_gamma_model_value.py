@@ -75,7 +75,7 @@ def exact_q(mdp, table, gamma, convention):
     return torch.einsum("sat,tk->sak", mdp.P, table + gamma * v)  # E[r_e(s') + γ V(s')]
 
 
-def rollout_moments(mdp, table, model_gamma, value_gamma, horizon, values, convention):
+def rollout_moments(mdp, table, model_gamma, gamma, horizon, values, convention):
     """Exact mean and std of one rollout's estimate of Q(s, a), ``[S, A, K]`` each.
 
     One rollout's estimate is ``first + X`` with X = Σ_n f_n(z_n) over the Markov chain
@@ -84,19 +84,19 @@ def rollout_moments(mdp, table, model_gamma, value_gamma, horizon, values, conve
     (+ w_H V at n = H). Backward recursion of E[X | z_n] and E[X² | z_n].
     """
     s, a = mdp.num_states, mdp.num_actions
-    steps = horizon if value_gamma > model_gamma else 1
-    alpha = rollout_weights(model_gamma, value_gamma, steps)
-    w_h = terminal_weight(model_gamma, value_gamma, steps)
+    steps = horizon if gamma > model_gamma else 1
+    alpha = rollout_weights(model_gamma, gamma, steps)
+    w_h = terminal_weight(model_gamma, gamma, steps)
     occupancy = mdp.state_action_occupancy(model_gamma)  # [S, A, S]
     kernel = torch.einsum("sat,tb->satb", occupancy, mdp.pi).reshape(s * a, s * a)
     v = torch.zeros(s, table.shape[-1], dtype=torch.float64) if values is None else values
     v_pair = v[:, None].expand(s, a, -1).reshape(s * a, -1)
     if convention == "departure":
         c = table.reshape(s * a, -1)
-        scale, tail, first = value_gamma / (1 - value_gamma), w_h * (v_pair - c), table
+        scale, tail, first = gamma / (1 - gamma), w_h * (v_pair - c), table
     else:
         c = table[:, None].expand(s, a, -1).reshape(s * a, -1)
-        scale, tail, first = 1 / (1 - value_gamma), w_h * v_pair, 0.0
+        scale, tail, first = 1 / (1 - gamma), w_h * v_pair, 0.0
     f = [scale * alpha[n] * c for n in range(steps)]
     f[-1] = f[-1] + tail
     m1, m2 = f[-1], f[-1] ** 2
@@ -118,14 +118,14 @@ def all_pairs(mdp, batch=None):
     )
 
 
-def make_value(mdp, rewards, convention, *, value_gamma=None, horizon=0, values=None, **kw):
+def make_value(mdp, rewards, convention, *, gamma=None, horizon=0, values=None, **kw):
     kw.setdefault("num_samples", NUM_SAMPLES)
     return GammaModelValue(
         mdp.gamma_model(GAMMA),
         mdp.actor(),
         reward_network(rewards[convention], convention),
         model_gamma=GAMMA,
-        value_gamma=value_gamma,
+        gamma=gamma,
         horizon=horizon,
         value_network=None if values is None else value_network(values),
         reward_convention=kw.pop("reward_convention", convention),
@@ -138,15 +138,15 @@ def q_table(module, mdp):
     return out.double().reshape(mdp.num_states, mdp.num_actions, -1)
 
 
-CASES = [(None, 0), (0.9, 1), (0.95, 3)]  # (value_gamma, horizon)
+CASES = [(None, 0), (0.9, 1), (0.95, 3)]  # (gamma, horizon)
 OTHER = {"departure": "arrival", "arrival": "departure"}
 
 
 @pytest.mark.parametrize("convention", ["departure", "arrival"])
-@pytest.mark.parametrize(("value_gamma", "horizon"), CASES)
-def test_rollout_moments_mean_is_exact_q(mdp, rewards, convention, value_gamma, horizon):
+@pytest.mark.parametrize(("gamma", "horizon"), CASES)
+def test_rollout_moments_mean_is_exact_q(mdp, rewards, convention, gamma, horizon):
     # the formulas the module implements, in exact arithmetic: with V = V^π(γ̃) they are Q^π(γ̃)
-    gt = GAMMA if value_gamma is None else value_gamma
+    gt = GAMMA if gamma is None else gamma
     table = rewards[convention]
     v = exact_values(mdp, table, gt, convention)
     mean, _ = rollout_moments(mdp, table, GAMMA, gt, horizon, v, convention)
@@ -154,12 +154,12 @@ def test_rollout_moments_mean_is_exact_q(mdp, rewards, convention, value_gamma, 
 
 
 @pytest.mark.parametrize("convention", ["departure", "arrival"])
-@pytest.mark.parametrize(("value_gamma", "horizon"), CASES)
-def test_exact_on_finite_mdp(mdp, rewards, convention, value_gamma, horizon):
-    gt = GAMMA if value_gamma is None else value_gamma
+@pytest.mark.parametrize(("gamma", "horizon"), CASES)
+def test_exact_on_finite_mdp(mdp, rewards, convention, gamma, horizon):
+    gt = GAMMA if gamma is None else gamma
     table = rewards[convention]
-    v = None if value_gamma is None else exact_values(mdp, table, gt, convention)
-    kw = {"value_gamma": value_gamma, "horizon": horizon, "values": v}
+    v = None if gamma is None else exact_values(mdp, table, gt, convention)
+    kw = {"gamma": gamma, "horizon": horizon, "values": v}
     q = q_table(make_value(mdp, rewards, convention, **kw), mdp)
     exact = exact_q(mdp, table, gt, convention)
     _, std = rollout_moments(mdp, table, GAMMA, gt, horizon, v, convention)
@@ -178,7 +178,7 @@ def test_tail_reads_the_value_network(mdp, rewards, convention):
     table = rewards[convention]
     v = exact_values(mdp, table, gt, convention) + 1.0
     q = q_table(
-        make_value(mdp, rewards, convention, value_gamma=gt, horizon=horizon, values=v), mdp
+        make_value(mdp, rewards, convention, gamma=gt, horizon=horizon, values=v), mdp
     )
     mean, std = rollout_moments(mdp, table, GAMMA, gt, horizon, v, convention)
     tol = Z_TOL * std / NUM_SAMPLES**0.5
@@ -198,12 +198,12 @@ LG_COEF = torch.tensor([1.0, -0.5], dtype=torch.float64)  # a linear reward c·s
 class OccupancySampler(GammaModelModule):
     """Exact samples of the linear-Gaussian system's closed-form γ-occupancy."""
 
-    def __init__(self, system, gamma):
+    def __init__(self, system, model_gamma):
         super().__init__(system.observation_dim, system.action_dim)
-        self.system, self.gamma = system, gamma
+        self.system, self.model_gamma = system, model_gamma
 
     def _sample(self, observation, action, num_samples):
-        return self.system.sample_occupancy(observation, action, self.gamma, num_samples)
+        return self.system.sample_occupancy(observation, action, self.model_gamma, num_samples)
 
 
 def lg_reward(obs, act, convention):
@@ -292,8 +292,8 @@ class Counting(GammaModelModule):
 
 @pytest.mark.parametrize("convention", ["departure", "arrival"])
 @pytest.mark.parametrize("k", [1, 16])
-@pytest.mark.parametrize(("value_gamma", "horizon"), [(None, 0), (0.9, 3)])
-def test_one_sampling_pass_for_any_number_of_rewards(mdp, convention, k, value_gamma, horizon):
+@pytest.mark.parametrize(("gamma", "horizon"), [(None, 0), (0.9, 3)])
+def test_one_sampling_pass_for_any_number_of_rewards(mdp, convention, k, gamma, horizon):
     shape = (
         (mdp.num_states, mdp.num_actions, k) if convention == "departure" else (mdp.num_states, k)
     )
@@ -311,7 +311,7 @@ def test_one_sampling_pass_for_any_number_of_rewards(mdp, convention, k, value_g
         mdp.actor(),
         TensorDictModule(count, in_keys, ["reward"]),
         model_gamma=GAMMA,
-        value_gamma=value_gamma,
+        gamma=gamma,
         horizon=horizon,
         value_network=value_network(torch.zeros(mdp.num_states, k)),
         num_samples=8,
@@ -350,7 +350,7 @@ def test_extra_batch_dims_match_the_flat_batch(mdp, rewards, convention):
         mdp,
         rewards,
         convention,
-        value_gamma=0.9,
+        gamma=0.9,
         horizon=2,
         values=torch.zeros(5, K),
         num_samples=16,
@@ -376,7 +376,7 @@ def test_equal_gammas_draw_one_step_whatever_the_horizon(mdp, rewards):
         mdp.actor(),
         reward_network(table, "departure"),
         model_gamma=GAMMA,
-        value_gamma=GAMMA,
+        gamma=GAMMA,
         horizon=3,
         value_network=TensorDictModule(never, ["observation"], ["state_value"]),
         num_samples=16,
@@ -429,10 +429,14 @@ def test_default_keys_and_set_keys(mdp, rewards):
     [
         ({"model_gamma": 1.0}, r"model_gamma .* must lie in \[0, 1\), got 1.0"),
         ({"model_gamma": -0.1}, r"must lie in \[0, 1\), got -0.1"),
-        ({"value_gamma": 0.5}, r"value_gamma \(γ̃=0.5\) must be >= model_gamma \(γ=0.8\)"),
-        ({"value_gamma": 1.0, "horizon": 1}, r"value_gamma .* must be < 1, got 1.0"),
-        ({"value_gamma": 0.9}, r"horizon=0 does not draw: pass horizon >= 1"),
-        ({"value_gamma": 0.9, "horizon": 2}, r"w_H = 0.25 on the tail: pass value_network"),
+        (
+            {"gamma": 0.5},
+            r"gamma \(the value discount γ̃=0.5\) must be >= model_gamma \(the γ-model's "
+            r"discount γ=0.8\)",
+        ),
+        ({"gamma": 1.0, "horizon": 1}, r"gamma \(the value discount γ̃\) must be < 1, got 1.0"),
+        ({"gamma": 0.9}, r"horizon=0 does not draw: pass horizon >= 1"),
+        ({"gamma": 0.9, "horizon": 2}, r"w_H = 0.25 on the tail: pass value_network"),
         ({"horizon": -1}, r"horizon must be >= 0, got -1"),
         ({"horizon": 1.0}, r"horizon must be an integer, got 1.0; pass int\(horizon\)"),
         ({"num_samples": 0}, r"num_samples must be >= 1, got 0"),
@@ -488,7 +492,7 @@ def test_network_output_errors(mdp, reward, value, match):
         mdp.actor(),
         reward,
         model_gamma=GAMMA,
-        value_gamma=0.9 if value is not None else None,
+        gamma=0.9 if value is not None else None,
         horizon=1 if value is not None else 0,
         value_network=value,
         num_samples=4,

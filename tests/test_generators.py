@@ -116,7 +116,7 @@ def test_bad_sample_inputs_raise(make, obs_shape, act_shape, kwargs, match):
 @pytest.mark.parametrize("bad", [float("nan"), float("inf")])
 @pytest.mark.parametrize("where", ["observation", "action"])
 def test_non_finite_inputs_raise(make, bad, where):
-    model = make()
+    model = make(validate_args=True)  # the finiteness check is opt-in
     obs, act = torch.randn(5, 3), torch.randn(5, 2)
     (obs if where == "observation" else act)[2, 1] = bad
     with pytest.raises(ValueError, match=rf"{where} contains non-finite values"):
@@ -124,13 +124,19 @@ def test_non_finite_inputs_raise(make, bad, where):
 
 
 def test_validate_args_false_skips_finiteness_check():
-    model = small_gan(validate_args=False)
     obs = torch.full((2, 3), float("nan"))
-    assert torch.isnan(model.sample(obs, torch.zeros(2, 2))).any()
+    for model in (small_gan(validate_args=False), small_gan()):  # off by default: no host sync
+        assert torch.isnan(model.sample(obs, torch.zeros(2, 2))).any()
+
+
+@pytest.mark.parametrize("make", MODELS)
+def test_shapes_are_checked_whatever_validate_args(make):
+    with pytest.raises(ValueError, match=r"action must have shape \[\*batch, 2\]"):
+        make(validate_args=False).sample(torch.randn(2, 3), torch.zeros(2, 1))
 
 
 def test_bad_log_prob_inputs_raise():
-    model = small_flow()
+    model = small_flow(validate_args=True)
     obs, act = torch.randn(5, 3), torch.randn(5, 2)
     with pytest.raises(
         ValueError, match=r"future_observation has batch shape \[4\], expected \[5\]"
@@ -163,8 +169,22 @@ def test_bad_flow_construction_raises(kwargs, match):
 
 
 # -------------------------------------------------------------------------- flow
+def test_flow_class_defaults_are_the_recipes():
+    model = FlowGammaModel(3, 1)  # 4 layers, 16 bins, 2x128, delta targets, no finiteness check
+    assert len(model.transform._transforms) == 4
+    assert model.param.delta and not model.validate_args
+    coupling = model.transform._transforms[0]
+    assert coupling.num_bins == 16 and coupling.tail_bound == 10.0
+    assert [m.out_features for m in coupling.transform_net.net if hasattr(m, "out_features")][
+        :2
+    ] == [128, 128]
+
+
 def test_flow_log_prob_of_samples_is_finite_at_paper_defaults():
-    model = FlowGammaModel(3, 1)  # 6 layers, 16 bins, 3x256
+    # the paper's flow (the class defaults before they became the recipe's), pinned
+    model = FlowGammaModel(
+        3, 1, num_layers=6, hidden_sizes=(256, 256, 256), delta=False, validate_args=True
+    )  # 6 layers, 16 bins, 3x256
     assert len(model.transform._transforms) == 6
     coupling = model.transform._transforms[0]
     assert coupling.num_bins == 16 and coupling.tail_bound == 10.0 and coupling.tails == "linear"

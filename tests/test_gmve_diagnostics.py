@@ -1,6 +1,6 @@
 """What `GammaMVEEstimator` returns for diagnostics: `target` with explicit settings (pure),
-`expand`'s candidates and weights, `recording` around a loss, callable combiners, the "none"
-alias, SAC's α read without touching the loss, and the recipe's oracle diagnostic."""
+`expand`'s candidates and weights, `recording` around a loss, callable combiners, the old "none"
+alias refused, SAC's α read without touching the loss, and the recipe's oracle diagnostic."""
 
 import pytest
 import torch
@@ -87,15 +87,10 @@ def test_the_plain_weighting_computes_the_h_step_candidate_only():
     assert (full.candidates[0] - full.candidates[-1]).abs().mean() > 1e-2  # rows differ
 
 
-def test_none_is_an_alias_of_last_with_the_same_targets():
-    _, old = sac_estimator("none", m=1)
-    _, new = sac_estimator("last", m=1)
-    assert old.horizon_weighting == new.horizon_weighting == "last"
-    td = transitions()
-    assert torch.equal(
-        _seeded(lambda: old.value_estimate(td.clone())),
-        _seeded(lambda: new.value_estimate(td.clone())),
-    )
+def test_the_old_none_alias_is_refused():
+    # "none" was the old name of "last"; the estimator now accepts "last" only
+    with pytest.raises(ValueError, match=r"horizon_weighting must be one of .*got 'none'"):
+        sac_estimator("none", m=1)
 
 
 def test_a_callable_combiner_is_used_as_given():

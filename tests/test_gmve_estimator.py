@@ -44,17 +44,19 @@ def test_horizon_zero_is_exactly_sacs_td0(version):
 
 
 # ---------------------------------------------------------------- invariant 3
-def _finite_estimator(mdp, model_gamma, value_gamma, horizon, values, convention, m):
+def _finite_estimator(mdp, model_gamma, gamma, horizon, values, convention, m):
+    # horizon_weighting="last": V̂_H alone, the closed form FiniteMDP.expanded_value computes
     return GammaMVEEstimator(
         gamma_model=mdp.gamma_model(model_gamma),
         actor_network=mdp.actor(),
         value_network=mdp.value_module(values),
         reward_network=mdp.reward_module(convention),
-        gamma=value_gamma,
+        gamma=gamma,
         model_gamma=model_gamma,
         horizon=horizon,
         num_samples=m,
         reward_convention=convention,
+        horizon_weighting="last",
     )
 
 
@@ -285,11 +287,15 @@ def _kwargs(**over):
 @pytest.mark.parametrize(
     "over,match",
     [
-        ({"model_gamma": 0.95}, r"gamma \(γ̃=0.9\) must be >= model_gamma \(γ=0.95\)"),
+        (
+            {"model_gamma": 0.95},
+            r"gamma \(the value discount γ̃=0.9\) must be >= model_gamma \(the γ-model's "
+            r"discount γ=0.95\)",
+        ),
         ({"horizon": -1}, r"horizon must be >= 0, got -1"),
         ({"num_samples": 0}, r"num_samples must be >= 1, got 0"),
         ({"reward_convention": "both"}, r"reward_convention must be one of .*got 'both'"),
-        ({"gamma": 1.0}, r"gamma .* must be < 1, got 1.0"),
+        ({"gamma": 1.0}, r"gamma \(the value discount γ̃\) must be < 1, got 1.0"),
         (
             {"reward_network": TensorDictModule(lambda x: x, ["obs"], ["reward"])},
             r"reward_network reads \['obs'\], but the estimator only provides",

@@ -108,11 +108,12 @@ def test_every_combiner_is_the_convex_combination_of_its_weights(name):
     torch.testing.assert_close(value, (weights * samples.mean(1)).sum(0))
 
 
-def test_registry_names_and_the_old_alias():
+def test_registry_names_and_no_old_alias():
     assert set(COMBINERS) == {"last", "mean", "inverse_variance", "shrinkage"}
-    assert "none" in HORIZON_WEIGHTINGS  # the old configuration name, still accepted
-    assert check_horizon_weighting("none") == "last"
-    assert resolve_combiner("none") is resolve_combiner("last") is combine_last
+    assert "none" not in HORIZON_WEIGHTINGS  # the old name of "last" is gone
+    with pytest.raises(ValueError, match=r"horizon_weighting must be one of .*got 'none'"):
+        check_horizon_weighting("none")
+    assert resolve_combiner("last") is combine_last
     assert resolve_combiner("mean") is combine_mean
     fixed = resolve_combiner([0.25, 0.75], horizon=1)
     assert torch.equal(fixed(SAMPLES[:2])[0], 0.25 * MEANS[0] + 0.75 * MEANS[1])
@@ -126,7 +127,7 @@ def test_registry_names_and_the_old_alias():
 
 
 def test_horizons_read():
-    assert horizons_read("last", 2) == horizons_read("none", 2) == range(2, 3)
+    assert horizons_read("last", 2) == range(2, 3)
     assert horizons_read("shrinkage", 2) == horizons_read((0.25, 0.25, 0.5), 2) == range(3)
     assert horizons_read(combine_last, 2) == range(3)  # a callable gets every candidate
     assert horizons_read("last", 0) == range(0, 1)

@@ -62,7 +62,7 @@ def test_last_candidate_is_todays_gamma_mve_value(horizon):
     """Same random draws: V̂_H of the candidates is the plain estimator's V̂ (float rounding:
     the mean over rollouts is taken after, not before, the linear γ-MVE formula)."""
     obs = transitions()["next", "observation"]
-    _, plain = sac_estimator("none", horizon)
+    _, plain = sac_estimator("last", horizon)
     _, combined = sac_estimator("mean", horizon)
     torch.manual_seed(5)
     expected = plain.expanded_value(obs)

@@ -29,7 +29,9 @@ def test_matches_closed_form_occupancy_of_linear_gaussian_system():
 
     starts = np.array([[1.0, -0.5], [-1.5, 0.5]])
     actions = np.array([[0.3], [-0.2]])
-    mc = monte_carlo_occupancy(env, policy, starts, actions, gamma=0.8, num_samples=800, seed=1)
+    mc = monte_carlo_occupancy(
+        env, policy, starts, actions, model_gamma=0.8, num_samples=800, seed=1
+    )
     torch.manual_seed(0)
     for k in range(2):
         s, a = torch.tensor(starts[k : k + 1]).float(), torch.tensor(actions[k : k + 1]).float()
@@ -49,7 +51,7 @@ def test_gamma_zero_is_one_step_of_the_simulator():
         lambda o: np.zeros((len(o), 1), np.float32),
         [state],
         [action],
-        gamma=0.0,
+        model_gamma=0.0,
         num_samples=3,
     )
     env.reset(seed=0)
@@ -118,3 +120,6 @@ def test_monte_carlo_value_equals_a_hand_rolled_discounted_return():
     assert se[0] == 0.0  # deterministic system and policy
     with pytest.raises(ValueError, match="lengths must be >= 1"):
         simulate(make_gym_env("pendulum"), _pd_policy, [state], [action], [0])
+    # gamma is the value discount γ̃ here (monte_carlo_occupancy's is model_gamma)
+    with pytest.raises(ValueError, match=r"gamma \(the value discount γ̃\) must lie in \[0, 1\)"):
+        monte_carlo_value(make_gym_env("pendulum"), _pd_policy, [state], [action], 1.0, 3)

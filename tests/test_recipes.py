@@ -256,7 +256,7 @@ def test_resume_without_checkpoint_raises(tmp_path):
 @pytest.mark.parametrize(
     "overrides,match",
     [
-        (["gmve.model_gamma=0.995"], r"need 0 <= gmve.model_gamma <= optim.gamma < 1"),
+        (["gmve.model_gamma=0.995"], r"gmve.model_gamma, optim.gamma: .* must be >= model_gamma"),
         (["env=reacher"], r"env 'reacher' has no analytic reward module; use gmve.reward=learned"),
         (["env.name=cartpole"], r"unknown env 'cartpole'"),
         (
@@ -267,7 +267,7 @@ def test_resume_without_checkpoint_raises(tmp_path):
         (["gmve.reward_convention=arrival"], r"analytic rewards are departure-convention"),
         (["collector.num_workers=3"], r"must be a multiple of collector.num_workers"),
         (["value_target=mc"], r"value_target must be 'gmve' or 'td0'"),
-        (["gmve.switch_on_updates=-1"], r"gmve.switch_on_updates must be an integer >= 0"),
+        (["gmve.switch_on_updates=-1"], r"gmve.switch_on_updates must be >= 0, got -1"),
         (
             ["gmve.horizon_weighting=steve"],
             r"gmve.horizon_weighting: horizon_weighting must be one of",
@@ -276,11 +276,11 @@ def test_resume_without_checkpoint_raises(tmp_path):
         (["gmve.horizon_weighting=[1.0]"], r"horizon \+ 1 = 2, got 1"),
         (
             ["gmve.horizon_weighting=inverse_variance", "gmve.num_samples=1"],
-            r"set gmve.num_samples >= 2 \(got 1\)",
+            r"needs num_samples >= 2, got 1 \(e.g. gmve.num_samples=4\)",
         ),
         (
             ["gmve.horizon_weighting=shrinkage", "gmve.num_samples=1"],
-            r"horizon_weighting=shrinkage estimates variances .* >= 2 \(got 1\)",
+            r"horizon_weighting=shrinkage estimates variances .* >= 2, got 1",
         ),
         (["optim.loss_function=huber"], r"optim.loss_function must be one of \['l2', "),
         (

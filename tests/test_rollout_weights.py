@@ -18,16 +18,16 @@ PAIRS = [
 ]
 
 
-@pytest.mark.parametrize("model_gamma,value_gamma", PAIRS)
-def test_theorem1_on_time_axis(model_gamma, value_gamma):
+@pytest.mark.parametrize("model_gamma,gamma", PAIRS)
+def test_theorem1_on_time_axis(model_gamma, gamma):
     """Σ_{n≤t} α_n NB_n(t) equals the Geom(1-γ̃) pmf (1-γ̃) γ̃^{t-1} for t = 1..500."""
     t_max = 500
-    alpha = rollout_weights(model_gamma, value_gamma, t_max)
+    alpha = rollout_weights(model_gamma, gamma, t_max)
     n = torch.arange(1, t_max + 1)
     t = torch.arange(1, t_max + 1)
     nb = negative_binomial_pmf(n[:, None], t[None, :], model_gamma)  # [n, t]
     mixture = (alpha[:, None] * nb).sum(0)
-    geom = (1 - value_gamma) * torch.tensor(value_gamma, dtype=torch.float64).pow(t.double() - 1.0)
+    geom = (1 - gamma) * torch.tensor(gamma, dtype=torch.float64).pow(t.double() - 1.0)
     torch.testing.assert_close(mixture, geom, rtol=1e-9, atol=1e-15)
 
 
@@ -80,11 +80,11 @@ def test_negative_binomial_long_times_are_finite():
     torch.testing.assert_close(pmf, torch.tensor(expected, dtype=torch.float64), rtol=1e-9, atol=0)
 
 
-@pytest.mark.parametrize("model_gamma,value_gamma", PAIRS)
+@pytest.mark.parametrize("model_gamma,gamma", PAIRS)
 @pytest.mark.parametrize("horizon", [0, 1, 2, 10, 100, 1000, 5000])
-def test_lemma1_terminal_weight(model_gamma, value_gamma, horizon):
-    alpha = rollout_weights(model_gamma, value_gamma, horizon)
-    w = terminal_weight(model_gamma, value_gamma, horizon)
+def test_lemma1_terminal_weight(model_gamma, gamma, horizon):
+    alpha = rollout_weights(model_gamma, gamma, horizon)
+    w = terminal_weight(model_gamma, gamma, horizon)
     assert alpha.shape == (horizon,) and w.shape == ()
     assert torch.isfinite(alpha).all() and torch.isfinite(w)
     assert (alpha >= 0).all() and 0 <= w <= 1
@@ -134,6 +134,14 @@ def test_dtype_and_tensor_arguments():
     assert terminal_weight(0.5, 0.75, 2, dtype=torch.float32).dtype == torch.float32
 
 
+def test_keyword_names_are_model_gamma_and_gamma():
+    # model_gamma: the γ-model's discount γ; gamma: the value discount γ̃ (TorchRL's meaning)
+    torch.testing.assert_close(
+        rollout_weights(model_gamma=0.5, gamma=0.75, horizon=3), rollout_weights(0.5, 0.75, 3)
+    )
+    assert terminal_weight(model_gamma=0.5, gamma=0.75, horizon=3) == terminal_weight(0.5, 0.75, 3)
+
+
 @pytest.mark.parametrize("fn", [rollout_weights, terminal_weight])
 @pytest.mark.parametrize(
     "args,match",
@@ -141,9 +149,13 @@ def test_dtype_and_tensor_arguments():
         ((-0.1, 0.5, 1), r"model_gamma .* must lie in \[0, 1\), got -0.1"),
         ((1.0, 1.0, 1), r"model_gamma .* must lie in \[0, 1\), got 1.0"),
         ((float("nan"), 0.5, 1), r"model_gamma .* must lie in \[0, 1\), got nan"),
-        ((0.9, 0.5, 1), r"value_gamma \(γ̃=0.5\) must be >= model_gamma \(γ=0.9\)"),
-        ((0.5, 1.0, 1), r"value_gamma .* must be < 1, got 1.0"),
-        ((0.5, 1.5, 1), r"value_gamma .* must be < 1, got 1.5"),
+        (
+            (0.9, 0.5, 1),
+            r"gamma \(the value discount γ̃=0.5\) must be >= model_gamma \(the γ-model's "
+            r"discount γ=0.9\)",
+        ),
+        ((0.5, 1.0, 1), r"gamma \(the value discount γ̃\) must be < 1, got 1.0"),
+        ((0.5, 1.5, 1), r"gamma \(the value discount γ̃\) must be < 1, got 1.5"),
         ((0.5, 0.9, -1), r"horizon must be >= 0, got -1"),
         ((0.5, 0.9, 2.5), r"horizon must be an integer, got 2.5"),
         ((0.5, 0.9, 2.0), r"horizon must be an integer, got 2.0"),

@@ -65,7 +65,7 @@ def test_gamma_zero_is_gymnasium_next_observation(env_name):
         set_state(env, spec.state_from_observation(o.astype(np.float64)))
         expected.append(env.step(a)[0])
     actor, _ = _constant_actor(0.0)
-    oracle = SimulatorGammaModel(env_name, actor, gamma=0.0)
+    oracle = SimulatorGammaModel(env_name, actor, model_gamma=0.0)
     got = oracle.sample(obs, act)
     assert got.shape == obs.shape and got.dtype == torch.float32
     torch.testing.assert_close(got, torch.as_tensor(np.stack(expected)), atol=1e-5, rtol=0)
@@ -73,7 +73,7 @@ def test_gamma_zero_is_gymnasium_next_observation(env_name):
 
 def test_mountaincar_goal_is_absorbing():
     actor, _ = _constant_actor(1.0)
-    oracle = SimulatorGammaModel("mountaincar", actor, gamma=0.99)
+    oracle = SimulatorGammaModel("mountaincar", actor, model_gamma=0.99)
     at_goal = torch.tensor([[0.5, 0.05]])  # past the goal, moving right: terminates at once
     samples = oracle.sample(at_goal, torch.ones(1, 1), num_samples=50)
     first, _ = DYNAMICS["mountaincar"].step(at_goal.double(), torch.ones(1, 1).double())
@@ -107,7 +107,9 @@ def test_gamma_09_matches_monte_carlo_occupancy():
     near = monte_carlo_occupancy(
         lambda: make_gym_env("pendulum"), policy, states, act.numpy(), 0.8, **kw
     )
-    oracle = SimulatorGammaModel("pendulum", actor, gamma=0.9).sample(obs, act, num_samples=400)
+    oracle = SimulatorGammaModel("pendulum", actor, model_gamma=0.9)
+    assert oracle.model_gamma == 0.9
+    oracle = oracle.sample(obs, act, num_samples=400)
     for k in range(len(obs)):
         ours = float(energy_distance(oracle[:, k].double(), torch.as_tensor(truth[k])))
         other = float(energy_distance(torch.as_tensor(near[k]), torch.as_tensor(truth[k])))
@@ -116,7 +118,7 @@ def test_gamma_09_matches_monte_carlo_occupancy():
 
 def test_follows_the_actor_as_it_changes():
     actor, net = _constant_actor(2.0)
-    oracle = SimulatorGammaModel("pendulum", actor, gamma=0.8)
+    oracle = SimulatorGammaModel("pendulum", actor, model_gamma=0.8)
     obs = torch.tensor([[0.0, 1.0, 0.0]]).expand(200, 3)  # horizontal, at rest
     act = torch.zeros(200, 1)
     torch.manual_seed(0)
@@ -127,14 +129,14 @@ def test_follows_the_actor_as_it_changes():
     pulled = oracle.sample(obs, act)
     fresh, _ = _constant_actor(-2.0)
     torch.manual_seed(0)
-    reference = SimulatorGammaModel("pendulum", fresh, gamma=0.8).sample(obs, act)
+    reference = SimulatorGammaModel("pendulum", fresh, model_gamma=0.8).sample(obs, act)
     assert torch.equal(pulled, reference)
     assert pushed[:, 2].mean() > pulled[:, 2].mean() + 0.5  # opposite torques, opposite spins
 
 
 def test_delays_are_geometric():
     actor, _ = _constant_actor(0.0)
-    d = SimulatorGammaModel("pendulum", actor, gamma=0.8).delays(200_000).double()
+    d = SimulatorGammaModel("pendulum", actor, model_gamma=0.8).delays(200_000).double()
     assert d.min() == 1
     assert float(d.mean()) == pytest.approx(1 / (1 - 0.8), rel=0.01)
     assert float((d == 1).double().mean()) == pytest.approx(0.2, abs=0.005)
@@ -143,9 +145,9 @@ def test_delays_are_geometric():
 def test_bad_input_raises():
     actor, _ = _constant_actor(0.0)
     with pytest.raises(ValueError, match="no batched simulator for env 'reacher'"):
-        SimulatorGammaModel("reacher", actor, gamma=0.5)
-    with pytest.raises(ValueError, match="gamma"):
-        SimulatorGammaModel("pendulum", actor, gamma=1.0)
-    oracle = SimulatorGammaModel("pendulum", actor, gamma=0.5)
+        SimulatorGammaModel("reacher", actor, model_gamma=0.5)
+    with pytest.raises(ValueError, match=r"model_gamma .* must lie in \[0, 1\), got 1.0"):
+        SimulatorGammaModel("pendulum", actor, model_gamma=1.0)
+    oracle = SimulatorGammaModel("pendulum", actor, model_gamma=0.5)
     with pytest.raises(ValueError, match=r"observation must have shape \[\*batch, 3\]"):
         oracle.sample(torch.zeros(4, 6), torch.zeros(4, 1))  # an Acrobot observation

@@ -7,12 +7,10 @@ reassociation (fused Adam, batched critics) over a few updates, not a changed co
 different random draw or formula moves these losses by 1e-2 or more.
 """
 
-import json
-
 import pytest
-from _update_fixture import CASES, GOLDEN, recorded_updates
+from _update_fixture import CASES, load_golden, recorded_updates
 
-GOLDEN_VALUES = json.loads(GOLDEN.read_text())
+GOLDEN_VALUES = load_golden()  # the recorded metrics, under today's names
 
 
 @pytest.mark.parametrize("case", sorted(CASES))

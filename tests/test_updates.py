@@ -12,7 +12,7 @@ from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
 def _loss():
     model = FlowGammaModel(3, 1, num_layers=2, hidden_sizes=(16,))
     actor = TensorDictModule(torch.nn.Linear(3, 1), ["observation"], ["action"])
-    return GammaModelLoss(model, actor_network=actor, gamma=0.5)
+    return GammaModelLoss(model, actor_network=actor, model_gamma=0.5)
 
 
 def _perturb(loss, seed):

@@ -67,7 +67,7 @@ def update_fn(name, hidden, obs_dim, act_dim, batch, **options):
     model = spec.build(obs_dim, act_dim, hidden, **options)
     actor = TensorDictModule(torch.nn.Linear(obs_dim, act_dim), ["observation"], ["action"])
     loss = GammaModelLoss(
-        model, actor_network=actor, gamma=0.99, objective=spec.objective,
+        model, actor_network=actor, model_gamma=0.99, objective=spec.objective,
         num_samples=spec.num_samples,
     )  # fmt: skip
     trainer = GammaModelTrainer(loss, lr=spec.lr, betas=spec.betas, tau=0.05)

@@ -149,7 +149,7 @@ def train_gamma_model(
     loss = GammaModelLoss(
         model,
         actor_network=actor,
-        gamma=gamma,
+        model_gamma=gamma,
         objective=spec.objective,
         num_samples=spec.num_samples,
     )

@@ -38,7 +38,7 @@ def trained_field(hidden, steps):
     system = LinearGaussianSystem.default()
     model = FlowMatchingGammaModel(2, 1, hidden_sizes=hidden, num_steps=4, validate_args=False)
     model.fit_normalization(torch.randn(2000, 2) * 1.5)
-    loss = GammaModelLoss(model, actor_network=system.actor(), gamma=0.9, objective="td2_cfm")
+    loss = GammaModelLoss(model, actor_network=system.actor(), model_gamma=0.9, objective="td2_cfm")
     trainer = GammaModelTrainer(loss, lr=1e-3, tau=0.02)
     for _ in range(steps):
         trainer.step(system.transitions(256))
@@ -121,7 +121,7 @@ def main(argv=None):
     for objective in ("td_cfm", "td_cfm_c", "td2_cfm"):
         m = FlowMatchingGammaModel(dim, 1, hidden_sizes=hidden, num_steps=8, validate_args=False)
         trainer = GammaModelTrainer(
-            GammaModelLoss(m, actor_network=actor, gamma=0.9, objective=objective), lr=3e-4
+            GammaModelLoss(m, actor_network=actor, model_gamma=0.9, objective=objective), lr=3e-4
         )
         steps[objective] = lambda tr=trainer: tr.step(data)
     ts = interleaved_ms(steps, **kw)

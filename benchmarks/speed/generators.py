@@ -69,11 +69,17 @@ def bench_dim(dim, act_dim, batch, layers, bins, hidden, use_compile, kw):
     obs, act = torch.randn(batch, dim), torch.randn(batch, act_dim)
     x = torch.randn(batch, dim) * 2
     ctx = torch.cat([obs, act], -1)
-    ours = FlowGammaModel(
-        dim, act_dim, num_layers=layers, num_bins=bins, hidden_sizes=hidden, validate_args=False
+    ours = FlowGammaModel(  # absolute targets, as nflows' (delta=False, the former default)
+        dim,
+        act_dim,
+        num_layers=layers,
+        num_bins=bins,
+        hidden_sizes=hidden,
+        delta=False,
+        validate_args=False,
     )
     ref = plain_nflows(dim, act_dim, layers, bins, hidden)
-    gan = GANGammaModel(dim, act_dim, validate_args=False)
+    gan = GANGammaModel(dim, act_dim, delta=False, validate_args=False)
     fns = {
         "ours/train": train_step_fn(lambda v: ours.log_prob(v, obs, act), ours.parameters(), x),
         "nflows/train": train_step_fn(lambda v: ref.log_prob(v, context=ctx), ref.parameters(), x),

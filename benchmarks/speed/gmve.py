@@ -31,7 +31,9 @@ def main(argv=None):
     torch.manual_seed(0)
     obs_dim, act_dim = args.obs_dim, 1
     hidden = (16,) if args.smoke else (256, 256)
-    flow_kw = dict(num_layers=2, hidden_sizes=(16,)) if args.smoke else {}
+    # the flow's former class defaults (the paper's: 6 couplings, 3x256, absolute targets)
+    paper_flow = dict(num_layers=6, hidden_sizes=(256, 256, 256), delta=False)
+    flow_kw = dict(num_layers=2, hidden_sizes=(16,)) if args.smoke else paper_flow
     batch = 32 if args.smoke else 256
     td = transitions(batch, obs_dim, act_dim)
     model = FlowGammaModel(obs_dim, act_dim, validate_args=False, **flow_kw)
@@ -48,10 +50,13 @@ def main(argv=None):
             model_gamma=0.8,
             horizon=horizon,
             num_samples=m,
+            horizon_weighting="last",  # the paper's V̂_H (M = 1 has no variance to weight by)
         )
         loss.make_value_estimator(est)
         fns[f"H={horizon} M={m}"] = sac_step_fn(loss, optim, updater, td)
-    gm_loss = GammaModelLoss(model, actor_network=sac.actor_network, gamma=0.8, objective="density")
+    gm_loss = GammaModelLoss(
+        model, actor_network=sac.actor_network, model_gamma=0.8, objective="density"
+    )
     fns["gamma-model step"] = gamma_step_fn(gm_loss, transitions(batch, obs_dim, act_dim))
     kw = dict(rounds=1, repeats=2, warmup=1) if args.smoke else dict(rounds=3, repeats=5)
     t = interleaved_ms(fns, **kw)

@@ -25,8 +25,10 @@ def gamma_step_fn(loss, td):
 
 
 def bench(obs_dim, act_dim, smoke):
-    flow_kw = dict(num_layers=2, hidden_sizes=(16,)) if smoke else {}
-    gan_kw = dict(hidden_sizes=(16,)) if smoke else {}
+    # the former class defaults (the paper's flow: 6 couplings, 3x256; absolute targets)
+    paper_flow = dict(num_layers=6, hidden_sizes=(256, 256, 256), delta=False)
+    flow_kw = dict(num_layers=2, hidden_sizes=(16,)) if smoke else paper_flow
+    gan_kw = dict(hidden_sizes=(16,)) if smoke else dict(delta=False)
     flow_batch, gan_batch, gan_samples = (32, 8, 8) if smoke else (1024, 128, 512)
     sac, optim, updater = make_sac(obs_dim, act_dim, (16,) if smoke else (256, 256))
     fns = {
@@ -43,7 +45,7 @@ def bench(obs_dim, act_dim, smoke):
         loss = GammaModelLoss(
             model,
             actor_network=actor,
-            gamma=0.99,
+            model_gamma=0.99,
             objective=objective,
             num_samples=gan_samples if gan else 1,
         )

@@ -59,8 +59,7 @@ gmve:
   # weights were the only setting at or above SAC's mean AUC on both Pendulum and Acrobot over
   # 5 seeds. The paper's setting is horizon_weighting=last num_samples=1 (gmve_paper).
   horizon_weighting: inverse_variance
-                          # last: the H-step γ-MVE value (old name: none) | mean: mean of
-                          # horizons 0..H (MVE) |
+                          # last: the H-step γ-MVE value | mean: mean of horizons 0..H (MVE) |
                           # inverse_variance: STEVE's per-transition 1/variance weights over
                           # horizons 0..H (needs num_samples >= 2; logs gmve/weight_h<h>) |
                           # shrinkage: V̂_0 + β (V̂_H - V̂_0) per transition, β = max(0, 1 -

@@ -72,8 +72,10 @@ def integrate(
     num_steps = check_positive_int(num_steps, "num_steps")
     if method not in INTEGRATORS:
         raise ValueError(f"method must be one of {INTEGRATORS}, got {method!r}")
-    t_end = torch.as_tensor(t_end, dtype=u0.dtype, device=u0.device)
-    t_end = t_end.expand(*u0.shape[:-1], 1)
+    if isinstance(t_end, torch.Tensor):
+        t_end = t_end.to(dtype=u0.dtype, device=u0.device).expand(*u0.shape[:-1], 1)
+    else:  # filled on the device: no host-to-device copy
+        t_end = torch.full((*u0.shape[:-1], 1), float(t_end), dtype=u0.dtype, device=u0.device)
     h = t_end / num_steps
     u, t = u0, torch.zeros_like(t_end)
     for _ in range(num_steps):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 from torchrl_gamma.functional.rollout_weights import rollout_weights, terminal_weight
@@ -9,6 +11,13 @@ from torchrl_gamma.functional.rollout_weights import rollout_weights, terminal_w
 __all__ = ["CONVENTIONS", "gamma_mve_value"]
 
 CONVENTIONS = ("departure", "arrival")
+
+
+@functools.lru_cache(maxsize=256)
+def _device_weights(model_gamma: float, gamma: float, horizon: int, dtype, device):
+    """α_1..α_H and w_H on ``device``, computed once per setting (not copied each call)."""
+    alpha = rollout_weights(model_gamma, gamma, horizon, dtype=dtype).to(device)
+    return alpha, terminal_weight(model_gamma, gamma, horizon, dtype=dtype).to(device)
 
 
 def gamma_mve_value(
@@ -73,9 +82,8 @@ def gamma_mve_value(
     if horizon == 0:
         return terminal_value
     dtype, device = step_rewards.dtype, step_rewards.device
-    alpha = rollout_weights(model_gamma, gamma, horizon, dtype=dtype).to(device)
-    w_h = terminal_weight(model_gamma, gamma, horizon, dtype=dtype).to(device)
     gt = float(gamma)
+    alpha, w_h = _device_weights(float(model_gamma), gt, horizon, dtype, device)
     zero = torch.zeros((), dtype=dtype, device=device)
     step_bonus = zero if step_bonus is None else step_bonus
     first_bonus = zero if first_bonus is None else first_bonus

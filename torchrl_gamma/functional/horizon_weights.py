@@ -17,6 +17,12 @@ A combiner is a pure function ``combiner(samples, variances) -> (value, weights)
   each candidate mean :math:`\hat V_h = \frac1M \sum_m \hat V_h^{(m)}` (non-negative,
   summing to 1: every combiner here is a convex combination
   :math:`\sum_h w_h \hat V_h`, its weights possibly per transition).
+
+What a combiner needs is declared on it (:func:`horizon_combiner`): ``min_samples``, the
+rollouts M it needs (2 for those that estimate variances from them), and ``last_only``, whether
+it reads V̂_H alone (then only that candidate is computed). A callable without them needs
+M >= 1 and reads every candidate. :func:`resolve_combiner` checks them, for a name and a
+callable alike.
 """
 
 from __future__ import annotations
@@ -29,15 +35,13 @@ import torch
 __all__ = [
     "COMBINERS",
     "HORIZON_WEIGHTINGS",
-    "SAMPLED_WEIGHTINGS",
-    "WEIGHTING_ALIASES",
     "check_horizon_weighting",
     "combine_fixed",
-    "combine_horizons",
     "combine_inverse_variance",
     "combine_last",
     "combine_mean",
     "combine_shrinkage",
+    "horizon_combiner",
     "horizons_read",
     "inverse_variance_weights",
     "resolve_combiner",
@@ -47,7 +51,30 @@ __all__ = [
 Combiner = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
-def inverse_variance_weights(variances: torch.Tensor, dim: int = 0) -> torch.Tensor:
+def horizon_combiner(*, min_samples: int = 1, last_only: bool = False):
+    """Declare what a combiner needs: at least ``min_samples`` rollouts M, and whether it reads
+    the last candidate V̂_H only (``last_only``). Use it on your own combiner as on the ones
+    here; :func:`resolve_combiner` checks M against it.
+
+    Example:
+        >>> @horizon_combiner(min_samples=2)
+        ... def spread_weighted(samples, variances):
+        ...     return combine_inverse_variance(samples, variances)
+        >>> spread_weighted.min_samples, spread_weighted.last_only
+        (2, False)
+    """
+
+    def declare(combiner: Combiner) -> Combiner:
+        combiner.min_samples = int(min_samples)
+        combiner.last_only = bool(last_only)
+        return combiner
+
+    return declare
+
+
+def inverse_variance_weights(
+    variances: torch.Tensor, dim: int = 0, *, validate: bool = False
+) -> torch.Tensor:
     r"""Normalised inverse-variance weights along ``dim`` (Buckman et al. 2018, STEVE).
 
     .. math:: w_h = \frac{\sigma_h^{-2}}{\sum_j \sigma_j^{-2}}
@@ -58,6 +85,8 @@ def inverse_variance_weights(variances: torch.Tensor, dim: int = 0) -> torch.Ten
     Args:
         variances: ``[..., K, ...]`` non-negative variances of K candidates along ``dim``.
         dim: the candidates' dimension.
+        validate: raise ``ValueError`` unless every variance is finite and non-negative (a
+            host sync, so off by default; invalid variances give invalid weights).
 
     Returns:
         Weights of the same shape, non-negative, summing to 1 along ``dim``.
@@ -68,7 +97,7 @@ def inverse_variance_weights(variances: torch.Tensor, dim: int = 0) -> torch.Ten
         >>> inverse_variance_weights(torch.tensor([0.0, 3.0]))
         tensor([1., 0.])
     """
-    if not bool((torch.isfinite(variances) & (variances >= 0)).all()):  # one host sync
+    if validate and not bool((torch.isfinite(variances) & (variances >= 0)).all()):
         raise ValueError("variances must be finite and non-negative")
     exact = variances == 0
     inv = 1.0 / variances.masked_fill(exact, 1.0)
@@ -78,7 +107,9 @@ def inverse_variance_weights(variances: torch.Tensor, dim: int = 0) -> torch.Ten
     return torch.where(any_exact, exact_w, weights)
 
 
-def shrinkage_weight(differences: torch.Tensor, dim: int = 0) -> torch.Tensor:
+def shrinkage_weight(
+    differences: torch.Tensor, dim: int = 0, *, validate: bool = False
+) -> torch.Tensor:
     r"""How much of a noisy correction to keep: the positive-part plug-in of the MSE-optimal
     shrinkage factor, from M paired samples :math:`d_1, …, d_M` of the correction along ``dim``.
 
@@ -94,6 +125,8 @@ def shrinkage_weight(differences: torch.Tensor, dim: int = 0) -> torch.Tensor:
     Args:
         differences: ``[..., M, ...]`` paired samples of the correction (M >= 2 along ``dim``).
         dim: the samples' dimension.
+        validate: raise ``ValueError`` unless every difference is finite (a host sync, so off
+            by default).
 
     Returns:
         ``β`` in [0, 1], ``differences``' shape without ``dim``.
@@ -107,7 +140,7 @@ def shrinkage_weight(differences: torch.Tensor, dim: int = 0) -> torch.Tensor:
     m = differences.shape[dim]
     if m < 2:
         raise ValueError(f"shrinkage needs M >= 2 samples along dim {dim}, got {m}")
-    if not torch.isfinite(differences).all():
+    if validate and not bool(torch.isfinite(differences).all()):
         raise ValueError("differences must be finite")
     mean_sq = differences.mean(dim).square()
     noise = differences.var(dim) / m  # the variance of the mean
@@ -123,6 +156,7 @@ def _one_hot(samples: torch.Tensor, index: int) -> torch.Tensor:
     return weights
 
 
+@horizon_combiner(last_only=True)
 def combine_last(
     samples: torch.Tensor, variances: torch.Tensor | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -131,8 +165,7 @@ def combine_last(
     .. math:: \hat V = \hat V_H = \frac1M \sum_{m=1}^M \hat V_H^{(m)}
 
     the value of Theorem 2 with the whole rollout (Janner et al. 2020). Registered as
-    ``"last"``; the old name ``"none"`` (no weighting over horizons) is an alias of it, so that
-    configurations and results recorded under that name keep their meaning.
+    ``"last"``.
 
     See Janner et al. 2020, Theorem 2.
 
@@ -152,6 +185,7 @@ def combine_last(
     return samples[-1].mean(0), _one_hot(samples, -1)
 
 
+@horizon_combiner()
 def combine_mean(
     samples: torch.Tensor, variances: torch.Tensor | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -178,6 +212,7 @@ def combine_mean(
     return candidates.mean(0), torch.full_like(candidates, 1 / candidates.shape[0])
 
 
+@horizon_combiner(min_samples=2)
 def combine_inverse_variance(
     samples: torch.Tensor, variances: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -215,6 +250,7 @@ def combine_inverse_variance(
     return (weights * candidates).sum(0), weights
 
 
+@horizon_combiner(min_samples=2)
 def combine_shrinkage(
     samples: torch.Tensor, variances: torch.Tensor | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -252,6 +288,13 @@ def combine_shrinkage(
     return (1 - beta) * candidates[0] + beta * candidates[-1], weights
 
 
+@functools.lru_cache(maxsize=64)
+def _fixed_weights(weights: tuple, dtype, device) -> torch.Tensor:
+    """Fixed weights as a tensor on ``device``, made once per setting (not copied each call)."""
+    return torch.tensor(weights, dtype=dtype, device=device)
+
+
+@horizon_combiner()
 def combine_fixed(
     samples: torch.Tensor, variances: torch.Tensor | None = None, *, weights
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -281,29 +324,25 @@ def combine_fixed(
     fixed = check_horizon_weighting(weights, candidates.shape[0] - 1)
     if not isinstance(fixed, tuple):
         raise ValueError(f"combine_fixed needs a sequence of numbers as weights, got {weights!r}")
-    fixed = candidates.new_tensor(fixed).view(-1, *[1] * (candidates.ndim - 1))
+    fixed = _fixed_weights(fixed, candidates.dtype, candidates.device)
+    fixed = fixed.view(-1, *[1] * (candidates.ndim - 1))
     return (fixed * candidates).sum(0), fixed.expand_as(candidates)
 
 
-# name -> combiner; "last" first: the estimator's default (the paper's γ-MVE value)
+# name -> combiner
 COMBINERS: dict[str, Combiner] = {
     "last": combine_last,
     "mean": combine_mean,
     "inverse_variance": combine_inverse_variance,
     "shrinkage": combine_shrinkage,
 }
-# old names that keep their meaning: "none" (no weighting over horizons) is the H-step value
-WEIGHTING_ALIASES = {"none": "last"}
-HORIZON_WEIGHTINGS = (*COMBINERS, *WEIGHTING_ALIASES)
-# the combiners that estimate variances from the γ-model's M rollouts (need M >= 2)
-SAMPLED_WEIGHTINGS = ("inverse_variance", "shrinkage")
+HORIZON_WEIGHTINGS = tuple(COMBINERS)
 
 
 def check_horizon_weighting(weighting, horizon: int | None = None):
-    r"""``weighting`` validated: a name in :data:`HORIZON_WEIGHTINGS` (an alias in
-    :data:`WEIGHTING_ALIASES` returned as the name it stands for), a combiner (any callable,
-    returned as is), or fixed convex weights :math:`(w_0, …, w_H)` (returned as a tuple of
-    floats).
+    r"""``weighting`` validated: a name in :data:`HORIZON_WEIGHTINGS`, a combiner (any
+    callable, returned as is), or fixed convex weights :math:`(w_0, …, w_H)` (returned as a
+    tuple of floats).
 
     Fixed weights must be finite, non-negative and sum to 1 (within 1e-6); with ``horizon``
     given, there must be ``horizon + 1`` of them.
@@ -311,8 +350,8 @@ def check_horizon_weighting(weighting, horizon: int | None = None):
     Example:
         >>> check_horizon_weighting([0.75, 0.25], horizon=1)
         (0.75, 0.25)
-        >>> check_horizon_weighting("mean"), check_horizon_weighting("none")
-        ('mean', 'last')
+        >>> check_horizon_weighting("mean")
+        'mean'
     """
     expected = (
         f"horizon_weighting must be one of {HORIZON_WEIGHTINGS}, a combiner (callable) or a "
@@ -321,7 +360,7 @@ def check_horizon_weighting(weighting, horizon: int | None = None):
     if isinstance(weighting, str):
         if weighting not in HORIZON_WEIGHTINGS:
             raise ValueError(f"{expected} fixed weights, got {weighting!r}")
-        return WEIGHTING_ALIASES.get(weighting, weighting)
+        return weighting
     if callable(weighting):
         return weighting
     try:
@@ -341,65 +380,50 @@ def check_horizon_weighting(weighting, horizon: int | None = None):
     return weights
 
 
-def resolve_combiner(weighting, horizon: int | None = None) -> Combiner:
+def resolve_combiner(
+    weighting, horizon: int | None = None, num_samples: int | None = None
+) -> Combiner:
     """The combiner ``weighting`` names (see :func:`check_horizon_weighting`): a registered
-    one, fixed weights bound to :func:`combine_fixed`, or the callable itself.
+    one, fixed weights bound to :func:`combine_fixed`, or the callable itself; with
+    ``num_samples`` given, checked to have the rollouts M it declares it needs
+    (:func:`horizon_combiner`), whether it was named or passed as a callable.
 
     Example:
-        >>> resolve_combiner("none") is combine_last
+        >>> resolve_combiner("last") is combine_last
         True
         >>> resolve_combiner((0.5, 0.5), horizon=1).keywords
         {'weights': (0.5, 0.5)}
+        >>> resolve_combiner(combine_shrinkage, num_samples=1)
+        Traceback (most recent call last):
+        ...
+        ValueError: horizon_weighting=combine_shrinkage estimates variances from the M rollouts, so it needs num_samples >= 2, got 1
     """
     weighting = check_horizon_weighting(weighting, horizon)
     if isinstance(weighting, str):
-        return COMBINERS[weighting]
-    if isinstance(weighting, tuple):
-        return functools.partial(combine_fixed, weights=weighting)
-    return weighting
+        combiner = COMBINERS[weighting]
+    elif isinstance(weighting, tuple):
+        combiner = functools.partial(combine_fixed, weights=weighting)
+    else:
+        combiner = weighting
+    need = getattr(combiner, "min_samples", 1)
+    if num_samples is not None and num_samples < need:
+        name = weighting if isinstance(weighting, str) else getattr(combiner, "__name__", combiner)
+        raise ValueError(
+            f"horizon_weighting={name} estimates variances from the M rollouts, so it needs "
+            f"num_samples >= {need}, got {num_samples}"
+        )
+    return combiner
 
 
-def horizons_read(weighting, horizon: int) -> range:
-    """The candidates a weighting reads: V̂_H alone for ``"last"`` (the bootstrap V is then
-    needed at s_H only, as in Theorem 2's formula), V̂_0..V̂_H for every other weighting
-    (callables included).
+def horizons_read(combiner: Combiner, horizon: int) -> range:
+    """The candidates a combiner reads: V̂_H alone for one declared ``last_only``
+    (:func:`combine_last`: the bootstrap V is then needed at s_H only, as in Theorem 2's
+    formula), V̂_0..V̂_H for every other one.
 
     Example:
-        >>> horizons_read("none", 3), horizons_read("mean", 3)
+        >>> horizons_read(combine_last, 3), horizons_read(combine_mean, 3)
         (range(3, 4), range(0, 4))
     """
-    plain = isinstance(weighting, str) and WEIGHTING_ALIASES.get(weighting, weighting) == "last"
-    return range(horizon, horizon + 1) if plain else range(horizon + 1)
-
-
-def combine_horizons(
-    candidates: torch.Tensor, weighting, variances: torch.Tensor | None = None
-) -> torch.Tensor:
-    r"""One value from the candidate means :math:`\hat V_0, …, \hat V_H` (``dim 0``).
-
-    The combiners that need only the means, on ``candidates [H + 1, *B]``: ``"mean"``
-    (:func:`combine_mean`), ``"inverse_variance"`` (:func:`combine_inverse_variance`, with
-    ``variances [H + 1, *B]``) or fixed weights (:func:`combine_fixed`). Shrinkage needs the
-    per-rollout candidates: call :func:`combine_shrinkage` on them.
-
-    Returns:
-        ``[*B]`` the combined value.
-
-    Example:
-        >>> v = torch.tensor([[1.0], [3.0]])
-        >>> combine_horizons(v, "mean")
-        tensor([2.])
-        >>> combine_horizons(v, "inverse_variance", torch.tensor([[1.0], [3.0]]))
-        tensor([1.5000])
-        >>> combine_horizons(v, (0.75, 0.25))
-        tensor([1.5000])
-    """
-    samples = candidates.unsqueeze(1)  # one "rollout": its mean is the candidate itself
-    if not isinstance(weighting, str):
-        return combine_fixed(samples, weights=weighting)[0]
-    if weighting in ("mean", "inverse_variance"):
-        return COMBINERS[weighting](samples, variances)[0]
-    raise ValueError(
-        f"weighting must be 'mean' or 'inverse_variance' (or a sequence of fixed weights) to "
-        f"combine horizons, got {weighting!r}"
-    )
+    if getattr(combiner, "last_only", False):
+        return range(horizon, horizon + 1)
+    return range(horizon + 1)

@@ -31,15 +31,11 @@ class FlowMatchingGammaModel(NormalizedGammaModel):
     (Farebrother et al., "Temporal Difference Flows", ICML 2025): ``GammaModelLoss`` objectives
     ``"td_cfm"``, ``"td_cfm_c"`` (coupled) and ``"td2_cfm"``.
 
-    **Speed/quality knob:** ``num_steps`` fixed integration steps with ``method`` (``"euler"``:
-    one field evaluation per step, error O(1/steps); ``"midpoint"``: two, error O(1/steps²)).
-    Sampling costs ``num_steps`` (×2 for midpoint) MLP passes; the TD objectives also integrate
-    the *target* field once per update, so ``num_steps`` sets training cost too. It can be
-    changed after training (``model.num_steps = 20``). ``benchmarks/speed/flow_matching.py`` measures
-    cost and accuracy against it; on a 2-core CPU (batch 1024, 3-D states, 2×256 field) midpoint
-    sampling took 23 / 42 / 85 ms at 2 / 4 / 8 steps with relative errors 0.11 / 0.054 / 0.016
-    against a 256-step solution (Euler: 11 / 22 / 41 ms, errors 0.63 / 0.31 / 0.14), beside
-    28 ms for a 4-layer spline flow and 9.5 ms for the GAN generator.
+    ``num_steps`` fixed integration steps with ``method`` (``"euler"``: one field evaluation
+    per step, error O(1/steps); ``"midpoint"``: two, error O(1/steps²)) trade speed for
+    accuracy: sampling costs ``num_steps`` (×2 for midpoint) MLP passes, and the TD objectives
+    integrate the *target* field once per update. It can be changed after training
+    (``model.num_steps = 20``); ``benchmarks/speed/flow_matching.py`` measures both sides.
 
     No tractable density is provided (``log_prob`` raises ``NotImplementedError``); the
     instantaneous change of variables would cost a divergence per step.

@@ -41,6 +41,8 @@ class StateParameterization(nn.Module):
         self.register_buffer("obs_scale", torch.ones(observation_dim))
         self.register_buffer("target_loc", torch.zeros(observation_dim))
         self.register_buffer("target_scale", torch.ones(observation_dim))
+        # bumped by every set(): a host-side way to tell that the statistics changed
+        self.statistics_version = 0
 
     @torch.no_grad()
     def set(
@@ -70,6 +72,7 @@ class StateParameterization(nn.Module):
             if name.endswith("scale") and not bool((value > 0).all()):
                 raise ValueError(f"{name} must be > 0 everywhere, got {value.tolist()}")
             buf.copy_(value)
+            self.statistics_version += 1
 
     @torch.no_grad()
     def fit(self, observation: torch.Tensor, min_scale: float = 1e-3) -> None:

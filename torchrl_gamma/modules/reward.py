@@ -137,9 +137,9 @@ class RewardModelLoss(LossModule):
 
     .. math:: \mathcal L = \tfrac12\,\mathbb E\big[(\hat r(s_t, a_t) - r_t)^2\big]
 
-    Keys (``set_keys``): ``observation`` (``"observation"``), ``action`` (``"action"``),
-    ``reward`` (``("next", "reward")``, where TorchRL stores r_t). Returns ``loss_reward`` and
-    the detached diagnostic ``reward_rmse``.
+    The model reads what its own ``in_keys`` name (rename them on the reward network); the
+    one key of this loss (``set_keys``) is the target ``reward`` (``("next", "reward")``, where
+    TorchRL stores r_t). Returns ``loss_reward`` and the detached diagnostic ``reward_rmse``.
 
     Example:
         >>> model = RewardModel(3, 1, hidden_sizes=(16,))
@@ -152,27 +152,21 @@ class RewardModelLoss(LossModule):
 
     @dataclass
     class _AcceptedKeys:
-        """Input keys.
+        """Input keys (the model's inputs are its own ``in_keys``).
 
         Attributes:
-            observation: Defaults to ``"observation"``.
-            action: Defaults to ``"action"``.
             reward: observed reward r_t. Defaults to ``("next", "reward")``.
         """
 
-        observation: NestedKey = "observation"
-        action: NestedKey = "action"
         reward: NestedKey = ("next", "reward")
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
     reward_network: TensorDictModule
-    reward_network_params: TensorDict
-    target_reward_network_params: TensorDict
 
     def __init__(self, reward_network: TensorDictModule) -> None:
         super().__init__()
-        self.convert_to_functional(reward_network, "reward_network")
+        self.reward_network = reward_network  # a plain submodule: no functional or target copy
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -185,9 +179,16 @@ class RewardModelLoss(LossModule):
                 f"RewardModelLoss could not find the reward key {keys.reward!r}; set it with "
                 "loss.set_keys(reward=...)"
             )
-        inputs = tensordict.select(*self.reward_network.in_keys).copy()
-        with self.reward_network_params.to_module(self.reward_network):
-            pred = self.reward_network(inputs).get(self.reward_network.out_keys[0])
+        in_keys = list(self.reward_network.in_keys)
+        missing = [k for k in in_keys if tensordict.get(k, None) is None]
+        if missing:
+            raise KeyError(
+                f"RewardModelLoss's reward network reads {in_keys}, but the input has no "
+                f"{missing} (its keys: {sorted(map(str, tensordict.keys(True, True)))}); rename "
+                "the network's in_keys to the keys the data has"
+            )
+        inputs = tensordict.select(*in_keys).copy()
+        pred = self.reward_network(inputs).get(self.reward_network.out_keys[0])
         error = pred - target.reshape(pred.shape)
         return TensorDict(
             {

@@ -20,9 +20,10 @@ from torchrl_gamma.functional.targets import (
     gaussian_log_prob,
     sample_bootstrapped,
 )
+from torchrl_gamma.modules.actor_dist import reused_distribution
 from torchrl_gamma.modules.base import GammaModelModule
 
-__all__ = ["GammaModelLoss"]
+__all__ = ["OBJECTIVES", "GammaModelLoss"]
 
 DENSITY_OBJECTIVES = ("density", "mle")
 GAN_OBJECTIVES = ("gan", "lsgan")
@@ -33,95 +34,41 @@ OBJECTIVES = DENSITY_OBJECTIVES + GAN_OBJECTIVES + FLOW_MATCHING_OBJECTIVES
 class GammaModelLoss(LossModule):
     r"""Generative TD loss for γ-models (Janner et al. 2020, Algorithms 1 and 2).
 
-    The γ-model solves a Bellman equation over distributions; training fits it to the
-    *bootstrapped target*
+    Fits μ_θ(·|s, a) to the bootstrapped target, with μ_θ̄ a Polyak-averaged copy:
 
     .. math::
 
         \mu_{\text{target}}(x \mid s, a) = (1-w)\, \mathcal N(x; s', \sigma^2 I)
         + w\, \mu_{\bar\theta}(x \mid s', a'), \qquad w = \gamma\,(1 - \text{terminated}),
-        \quad a' \sim \pi(\cdot \mid s'),
+        \quad a' \sim \pi(\cdot \mid s').
 
-    with μ_θ̄ a Polyak-averaged target copy of the model. Objectives:
+    Objectives: ``"mle"`` (maximise log μ_θ(x|s,a), x ~ μ_target), ``"density"`` (regress log
+    μ_θ onto log μ_target at samples of a mixture whose weight uses ``sample_gamma``), ``"gan"``
+    / ``"lsgan"`` (a conditional discriminator, :class:`~torchrl_gamma.GANGammaModel`),
+    ``"td_cfm"``, ``"td_cfm_c"``, ``"td2_cfm"`` (temporal-difference flow matching,
+    :class:`~torchrl_gamma.FlowMatchingGammaModel`). The guide's "Training a γ-model" section
+    has each objective's formula, the outputs and the keys.
 
-    * ``"density"`` (released code, Algorithm 2): draw ``x`` from a sampling mixture of the same
-      form whose weight uses ``sample_gamma`` (default: ``gamma``), and regress
-      ``log μ_θ(x|s,a)`` onto ``log μ_target(x|s,a)`` (squared error).
-    * ``"mle"``: maximise ``log μ_θ(x|s,a)`` for ``x ~ μ_target``.
-    * ``"gan"`` / ``"lsgan"`` (Algorithm 1): the conditional discriminator ``D(x, s, a)`` tells
-      ``x⁺ ~ μ_target`` from ``x⁻ ~ μ_θ(·|s,a)``; original (non-saturating) GAN or
-      least-squares GAN losses. Needs a :class:`~torchrl_gamma.GANGammaModel`.
-    * ``"td_cfm"``, ``"td_cfm_c"``, ``"td2_cfm"`` (Farebrother et al. 2025, Temporal Difference
-      Flows): conditional flow matching of the field ``v_θ(u, t | s, a)`` of a
-      :class:`~torchrl_gamma.FlowMatchingGammaModel` onto the same mixture, in the model's
-      normalised space, with ``t ~ U[0, 1]``, ``u0 ~ N(0, I)`` and linear paths:
+    Terminated transitions are absorbing (w = 0); truncated ones bootstrap. a' is drawn from
+    ``actor_network`` (RANDOM exploration, no gradient), which is held by reference:
+    ``loss.parameters()`` are the γ-model's only. Move the target with TorchRL's
+    ``SoftUpdate(loss, tau=5e-3)``. ``model_gamma`` is a buffer: assign a float
+    (``loss.model_gamma = 0.9``, or :class:`~torchrl_gamma.DiscountSchedule`) to schedule it.
 
-      .. math:: \mathcal L = E\big[(1-w)\,\|v_\theta(u_t^{1}, t) - (u_1 - u_0)\|^2
-                + w\,\|v_\theta(\tilde u_t, t) - \tilde v_t\|^2\big]
-
-      where the single-step endpoint is ``u_1 = enc(s' + σε)`` and ``u_t^1`` its linear path;
-      the bootstrapped pair ``(ũ_t, ṽ_t)`` is, with ``ū_0 ~ N(0, I)`` and the target field v̄
-      (conditioned on s', a'):
-
-      - ``td_cfm``: ``x̄ = ψ̄_1(ū_0)`` (integrate v̄), then a *fresh* ``u_0'``, ``ũ_t`` on the
-        line from ``u_0'`` to ``enc(x̄)``, ``ṽ_t = enc(x̄) - u_0'``;
-      - ``td_cfm_c`` (coupled): the same with ``u_0' = ū_0``, the noise that made ``x̄``;
-      - ``td2_cfm``: ``ũ_t = ψ̄_t(ū_0) + t c`` (integrate v̄ only to ``t``) and ``ṽ_t = v̄(ψ̄_t(ū_0),
-        t) + c``: regression onto the target model's own field, no sampled endpoint (the
-        lowest-variance variant). ``c = enc_{s}(dec_{s'}(0))`` maps the target's latent
-        (relative to s') to the model's (relative to s); it is 0 for absolute targets and
-        ``(s' - s) / scale`` for delta targets, and needs the model and its target to share the
-        normalisation (checked).
-
-    Terminated transitions are absorbing (``w = 0``: all target mass on the single-step term);
-    truncated ones bootstrap. ``a'`` is drawn from ``actor_network`` under RANDOM exploration
-    (LossModule's forward defaults to DETERMINISTIC) and without gradients. The actor is *not*
-    registered as a submodule: ``loss.parameters()`` are the γ-model's only.
-
-    The target copy is created with ``convert_to_functional(..., create_target_params=True)``
-    and must be moved with TorchRL's ``SoftUpdate(loss, tau=5e-3)`` (paper's τ).
-
-    ``gamma`` and ``sample_gamma`` are buffers: assign floats (``loss.gamma = 0.9``) to
-    schedule them (see :class:`~torchrl_gamma.DiscountSchedule`); they are saved in the
-    ``state_dict``.
-
-    Keys (``loss.set_keys(...)``), read from the input TensorDict:
-
-    * ``observation`` (default ``"observation"``): s, ``[*B, D]``.
-    * ``action`` (default ``"action"``): a, ``[*B, A]``.
-    * ``next_observation`` (default ``("next", "observation")``): s', ``[*B, D]``; also what the
-      actor reads (under the ``observation`` key) to draw a'.
-    * ``terminated`` (default ``("next", "terminated")``): ``[*B]`` or ``[*B, 1]``.
-
-    The actor writes its action under the ``action`` key.
-
-    Output TensorDict (batch size ``[]``):
-
-    * ``loss_gamma_model``: the γ-model's (generator's) loss. For GAN objectives its gradient
-      reaches the generator only (the discriminator is used with detached parameters).
-    * ``loss_discriminator`` (GAN objectives): reaches the discriminator only (samples
-      detached). Generator and discriminator can thus share one ``backward`` on the sum, or be
-      stepped separately.
-    * detached diagnostics: ``gamma``, ``bootstrap_fraction`` (share of target samples drawn
-      from the target model), and ``log_prob_target_samples`` (density models: mean
-      ``log μ_θ`` of target samples), ``log_prob_error`` (density: mean absolute regression
-      error), ``discriminator_real`` / ``discriminator_fake`` (GAN: mean D output on x⁺ / x⁻,
-      as probabilities for ``gan`` and raw scores for ``lsgan``).
-
-    Batch size is the replay buffer's (paper: flow 1024, GAN 128); samples per (s, a) is
-    ``num_samples`` (paper: flow 1, GAN 512).
+    Shapes: ``observation [*B, D]``, ``action [*B, A]``, ``("next", "observation") [*B, D]``,
+    ``("next", "terminated") [*B, 1]``; the output TensorDict has batch size ``[]``, with
+    ``loss_gamma_model`` (and ``loss_discriminator`` for a GAN) and detached diagnostics.
 
     Args:
-        gamma_model: the γ-model to train (any :class:`GammaModelModule`; density objectives
-            need ``log_prob``, GAN objectives a ``discriminate`` method).
-        actor_network: TorchRL actor whose γ-model this is: reads ``observation``, writes
+        gamma_model: the γ-model to train (any :class:`GammaModelModule` the objective fits).
+        actor_network: the policy whose γ-model this is: reads ``observation``, writes
             ``action``.
-        gamma: γ-model discount γ in [0, 1).
-        objective: one of ``"density"``, ``"mle"``, ``"gan"``, ``"lsgan"``, ``"td_cfm"``,
-            ``"td_cfm_c"``, ``"td2_cfm"``.
-        sigma: std of the single-step Gaussian term (paper: σ² = 1e-2).
-        num_samples: target samples per (s, a); default 1 (``density``, ``mle``) or 512 (GAN).
-        sample_gamma: mixture weight of the ``density`` objective's sampling distribution.
+        model_gamma: the γ-model's discount γ in [0, 1).
+        objective: one of :data:`OBJECTIVES`.
+        sigma: std of the single-step Gaussian term (the paper: σ² = 1e-2).
+        num_samples: target samples per (s, a); default 1, or 512 for a GAN (the paper's).
+        sample_gamma: ``"density"`` only: the sampling mixture's weight, fixed (``None``:
+            ``model_gamma``'s at every step).
 
     Example:
         >>> import torch
@@ -140,7 +87,7 @@ class GammaModelLoss(LossModule):
         >>> out["loss_gamma_model"].backward()
         >>> updater.step()
         >>> sorted(out.keys())
-        ['bootstrap_fraction', 'gamma', 'log_prob_target_samples', 'loss_gamma_model']
+        ['bootstrap_fraction', 'log_prob_target_samples', 'loss_gamma_model', 'model_gamma']
     """
 
     @dataclass
@@ -232,8 +179,12 @@ class GammaModelLoss(LossModule):
         )
         self.register_buffer("model_gamma", torch.tensor(model_gamma))
         self.convert_to_functional(gamma_model, "gamma_model", create_target_params=True)
+        self._shared_statistics = None
+        if objective == "td2_cfm":
+            self._check_shared_normalization()
         # Not a submodule: its parameters must not appear in this loss's parameters().
         self.__dict__["actor_network"] = actor_network
+        self.__dict__["_dists"] = {}  # the actor's reused distributions (no host sync)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -262,6 +213,7 @@ class GammaModelLoss(LossModule):
         self.gamma_model.fit_normalization(observation)
         online = self.gamma_model_params.get("param")
         self.target_gamma_model_params.get("param").data.update_(online.data)
+        self._shared_statistics = self.gamma_model.param.statistics_version
 
     # ----------------------------------------------------------------- sampling
     @torch.no_grad()
@@ -272,7 +224,10 @@ class GammaModelLoss(LossModule):
             batch_size=next_observation.shape[:-1],
             device=next_observation.device,
         )
-        with set_exploration_type(ExplorationType.RANDOM):
+        with (
+            set_exploration_type(ExplorationType.RANDOM),
+            reused_distribution(self.actor_network, self._dists),
+        ):
             td = self.actor_network(td)
         return td.get(self.tensor_keys.action)
 
@@ -392,7 +347,8 @@ class GammaModelLoss(LossModule):
         single = linear_path(u0, param.encode(x1, obs), t)
         noise = torch.randn(shape, **like)
         if self.objective == "td2_cfm":
-            self._check_shared_normalization()
+            if self.gamma_model.param.statistics_version != self._shared_statistics:
+                self._check_shared_normalization()  # the statistics were set: compare once
             with self._target_params():
                 u_bar = model.flow(noise, next_obs, next_act, t_end=t)
                 v_bar = model.vector_field(u_bar, t, next_obs, next_act)
@@ -406,14 +362,17 @@ class GammaModelLoss(LossModule):
         return {"t": t, "single": single, "bootstrap": bootstrap}
 
     def _check_shared_normalization(self):
+        """Compare the model's and the target's normalisation (host reads): at construction
+        and when the statistics were set since, not on every update."""
         online = self.gamma_model_params.get("param")
         target = self.target_gamma_model_params.get("param")
         if not all(torch.equal(online[k], target[k]) for k in online.keys()):
             raise RuntimeError(
                 "td2_cfm needs the γ-model and its target to share the normalisation, but they "
-                "differ (fit_normalization after building the loss?); copy it with "
-                "loss.target_gamma_model_params.data.update_(loss.gamma_model_params.data)"
+                "differ (fit_normalization after building the loss?); call "
+                "loss.fit_normalization(observations), which sets both"
             )
+        self._shared_statistics = self.gamma_model.param.statistics_version
 
     def _flow_matching_loss(self, obs, act, next_obs, next_act, weight):
         pairs = self.flow_matching_pairs(obs, act, next_obs, next_act)

@@ -18,9 +18,8 @@ class ForeachSoftUpdate(SoftUpdate):
     Same targets, same sources, same ``lerp_`` arithmetic as ``SoftUpdate`` (so the result is
     bit-identical), but the per-network ``TensorDict.data`` views and per-tensor calls that
     ``SoftUpdate.step`` makes on every update are replaced by one multi-tensor kernel over
-    lists gathered from the same TensorDicts. On the project's CPU this took the recipe's
-    γ-model target update from ~0.7 ms to ~0.3 ms (a one-off timing). The tensor lists are gathered afresh on every step, so a
-    ``loss.to(...)`` or ``load_state_dict`` in between is followed. Like ``SoftUpdate``, it
+    lists gathered from the same TensorDicts. The tensor lists are gathered afresh on every
+    step, so a ``loss.to(...)`` or ``load_state_dict`` in between is followed. Like ``SoftUpdate``, it
     averages parameters only (buffers such as a fixed normalisation are not averaged).
 
     Args:

@@ -35,6 +35,8 @@ from torchrl_gamma.validation import SimulatorGammaModel
 from torchrl_gamma.value import GammaMVEEstimator
 
 __all__ = [
+    "GAMMA_MODEL_CLASSES",
+    "GAMMA_MODEL_KEYS",
     "Parts",
     "build_parts",
     "expansion_model",
@@ -101,41 +103,34 @@ def make_sac(
     return loss.to(device), actor
 
 
-def make_gamma_model(
-    kind: str,
-    obs_dim: int,
-    act_dim: int,
-    *,
-    hidden_sizes,
-    delta: bool = True,
-    num_layers: int = 4,
-    num_bins: int = 16,
-    num_steps: int = 4,
-    method: str = "midpoint",
-    noise_dim: int = 16,
-) -> GammaModelModule:
-    """A γ-model of family ``kind`` (``flow``, ``flow_matching``, ``gan`` or ``gaussian``);
-    the other arguments are those families' own (unused ones are ignored)."""
-    common = dict(delta=delta, validate_args=False)
-    hidden = tuple(hidden_sizes)
-    if kind == "flow":
-        return FlowGammaModel(
-            obs_dim,
-            act_dim,
-            num_layers=num_layers,
-            num_bins=num_bins,
-            hidden_sizes=hidden,
-            **common,
-        )
-    if kind == "flow_matching":
-        return FlowMatchingGammaModel(
-            obs_dim, act_dim, hidden_sizes=hidden, num_steps=num_steps, method=method, **common
-        )
-    if kind == "gan":
-        return GANGammaModel(obs_dim, act_dim, noise_dim=noise_dim, hidden_sizes=hidden, **common)
-    if kind == "gaussian":
-        return GaussianGammaModel(obs_dim, act_dim, hidden_sizes=hidden, **common)
-    raise ValueError(f"unknown γ-model family {kind!r}: flow, flow_matching, gan or gaussian")
+GAMMA_MODEL_CLASSES = {
+    "flow": FlowGammaModel,
+    "flow_matching": FlowMatchingGammaModel,
+    "gan": GANGammaModel,
+    "gaussian": GaussianGammaModel,
+}
+# the gamma_model.* keys that are the γ-model's constructor arguments (the family's own: a
+# group's YAML has those of its class)
+GAMMA_MODEL_KEYS = (
+    "hidden_sizes",
+    "delta",
+    "num_layers",
+    "num_bins",
+    "num_steps",
+    "method",
+    "noise_dim",
+)
+
+
+def make_gamma_model(kind: str, obs_dim: int, act_dim: int, **options) -> GammaModelModule:
+    """A γ-model of family ``kind`` (``flow``, ``flow_matching``, ``gan`` or ``gaussian``:
+    :data:`GAMMA_MODEL_CLASSES`) with the family's constructor ``options`` (e.g. ``num_layers``
+    for a flow); an option not given takes the class's default."""
+    if kind not in GAMMA_MODEL_CLASSES:
+        raise ValueError(f"unknown γ-model family {kind!r}: flow, flow_matching, gan or gaussian")
+    if "hidden_sizes" in options:
+        options["hidden_sizes"] = tuple(options["hidden_sizes"])
+    return GAMMA_MODEL_CLASSES[kind](obs_dim, act_dim, validate_args=False, **options)
 
 
 def make_gamma_trainer(
@@ -321,12 +316,8 @@ def _build_parts(cfg, env, device: torch.device) -> Parts:
         return parts
     obs_dim = env.observation_spec["observation"].shape[-1]
     act_dim = env.action_spec.shape[-1]
-    family = {
-        k: gm[k] for k in ("num_layers", "num_bins", "num_steps", "method", "noise_dim") if k in gm
-    }
-    model = make_gamma_model(
-        gm.type, obs_dim, act_dim, hidden_sizes=gm.hidden_sizes, delta=gm.delta, **family
-    ).to(device)
+    options = {k: gm[k] for k in GAMMA_MODEL_KEYS if k in gm}
+    model = make_gamma_model(gm.type, obs_dim, act_dim, **options).to(device)
     parts.gamma_loss, parts.gamma_trainer = make_gamma_trainer(
         model,
         actor,

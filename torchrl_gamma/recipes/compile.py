@@ -14,14 +14,11 @@ def compile_parts(parts, backend: str = "inductor", sac_loss: bool = False) -> N
       coupling stack, the flow-matching field, ...), one graph each, no graph break: they are
       elementwise-heavy (spline arithmetic), where fusion pays most;
     * the γ-MVE estimator's ``candidate_samples`` (rollout, rewards, bootstrap values, the
-      Theorem 2 candidates): dynamo splits it into a few graphs around TensorDict plumbing
-      (it reads γ̃ with ``float()``, a break), all reused from the first γ-MVE update on;
+      Theorem 2 candidates): dynamo splits it into a few graphs around TensorDict plumbing,
+      all reused from the first γ-MVE update on;
     * with ``sac_loss=True`` (``compile_sac_loss=true``) also the SAC loss's forward, as
-      TorchRL's recipes compile it. Off by default: on this project's CPU machine it made the
-      SAC forward *slower* (per frame, side by side: 11.2 against 9.0 ms in the SAC recipe,
-      11.2 against 10.0 ms in the γ-MVE one; an exploratory run of recipe_speed.py), and no GPU
-      was available to measure it where TorchRL reports gains. The γ-MVE estimator stays out
-      of that graph (``GammaMVEEstimator.value_estimate`` is ``torch.compiler.disable``-d,
+      TorchRL's recipes compile it; off by default (``docs/results/speed.md`` has what it
+      costs and gains). The γ-MVE estimator stays out of that graph (``GammaMVEEstimator.value_estimate`` is ``torch.compiler.disable``-d,
       non-recursively: the γ-model kernels it calls still run compiled), so the TD(0) warm-up
       and the switch to γ-MVE targets do not recompile the loss (the horizon combiner runs
       eagerly: a few elementwise operations).

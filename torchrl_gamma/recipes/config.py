@@ -8,14 +8,25 @@ a ``types.SimpleNamespace``), so that it needs no hydra itself. Fields and their
 
 from __future__ import annotations
 
+import importlib.util
 import random
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 
+import gymnasium as gym
 import numpy as np
 import torch
 
+from torchrl_gamma._checks import (
+    check_discounts,
+    check_gamma,
+    check_model_gamma,
+    check_nonneg_int,
+    check_positive_int,
+)
 from torchrl_gamma.envs import ENVIRONMENTS
-from torchrl_gamma.functional.horizon_weights import SAMPLED_WEIGHTINGS, check_horizon_weighting
+from torchrl_gamma.functional.gmve import CONVENTIONS
+from torchrl_gamma.functional.horizon_weights import resolve_combiner
 from torchrl_gamma.validation import DYNAMICS
 
 __all__ = [
@@ -43,6 +54,35 @@ class ConfigError(ValueError):
     """An impossible configuration, caught before training starts."""
 
 
+@contextmanager
+def _setting(key: str, fix: str) -> Iterator[None]:
+    """The library's own check of the setting ``key`` (a ``ValueError``) as a one-line
+    :class:`ConfigError` that names ``key`` and the override ``fix`` (``key=value``).
+
+    Example:
+        >>> with _setting("gmve.horizon", "gmve.horizon=1"):
+        ...     check_nonneg_int(-1, "gmve.horizon")
+        Traceback (most recent call last):
+        ...
+        torchrl_gamma.recipes.config.ConfigError: gmve.horizon must be >= 0, got -1 (e.g. gmve.horizon=1)
+    """
+    try:
+        yield
+    except ConfigError:
+        raise
+    except ValueError as err:
+        message = str(err)
+        if not message.startswith(key):
+            message = f"{key}: {message}"
+        raise ConfigError(f"{message} (e.g. {fix})") from None
+
+
+def _needs_mujoco(env_name: str) -> bool:
+    """Whether Gymnasium simulates ``env_name`` with MuJoCo (its registered entry point)."""
+    entry_point = gym.spec(ENVIRONMENTS[env_name].gym_id).entry_point
+    return isinstance(entry_point, str) and entry_point.startswith("gymnasium.envs.mujoco")
+
+
 def horizon_weighting(weighting):
     """``gmve.horizon_weighting`` as the estimator takes it: a name, or a plain list of numbers
     (the command line's ``[w0,w1]`` arrives as a config list).
@@ -66,6 +106,13 @@ def validate_config(cfg) -> None:
         raise ConfigError(
             f"unknown env {cfg.env.name!r}; available: {sorted(ENVIRONMENTS)} (e.g. env=pendulum)"
         )
+    if _needs_mujoco(cfg.env.name) and importlib.util.find_spec("mujoco") is None:
+        others = ", ".join(sorted(name for name in ENVIRONMENTS if not _needs_mujoco(name)))
+        raise ConfigError(
+            f"env={cfg.env.name} ({ENVIRONMENTS[cfg.env.name].gym_id}) is simulated by MuJoCo, "
+            "which is not installed: python -m pip install 'torchrl-gamma[mujoco]' (or an env "
+            f"without it: {others})"
+        )
     if cfg.value_target not in ("gmve", "td0"):
         raise ConfigError(f"value_target must be 'gmve' or 'td0', got {cfg.value_target!r}")
     if cfg.device not in ("auto", "cpu", "cuda"):
@@ -75,6 +122,8 @@ def validate_config(cfg) -> None:
     _check_collector(cfg.collector)
     if cfg.optim.utd_ratio <= 0:
         raise ConfigError(f"optim.utd_ratio must be > 0, got {cfg.optim.utd_ratio}")
+    with _setting("optim.gamma", "optim.gamma=0.99"):
+        check_gamma(cfg.optim.gamma, "optim.gamma")
     _check_nstep(cfg)
     if cfg.optim.loss_function not in CRITIC_LOSSES:
         raise ConfigError(
@@ -134,51 +183,57 @@ def _check_collector(c) -> None:
 
 
 def _check_gmve(cfg) -> None:
-    g, gt = cfg.gmve.model_gamma, cfg.optim.gamma
-    if not 0 <= g <= gt < 1:
+    gv, gm = cfg.gmve, cfg.gamma_model
+    with _setting("gmve.model_gamma, optim.gamma", "gmve.model_gamma=0.8 optim.gamma=0.99"):
+        g, _ = check_discounts(gv.model_gamma, cfg.optim.gamma)
+    fix = f"gamma_model.burn_in_model_gamma={g}"
+    with _setting("gamma_model.burn_in_model_gamma", fix):
+        burn_in = check_model_gamma(gm.burn_in_model_gamma, "gamma_model.burn_in_model_gamma")
+    if burn_in > g:  # the recipe's rule: burn in at a shorter horizon, then ramp up to γ
         raise ConfigError(
-            f"need 0 <= gmve.model_gamma <= optim.gamma < 1, got model_gamma={g}, gamma={gt}: "
-            "a γ-model rollout can only be re-weighted to a longer horizon"
+            f"gamma_model.burn_in_model_gamma ({burn_in}) must be <= gmve.model_gamma ({g}); "
+            f"set {fix}"
         )
-    if cfg.gamma_model.burn_in_model_gamma > g:
-        raise ConfigError(
-            f"gamma_model.burn_in_model_gamma ({cfg.gamma_model.burn_in_model_gamma}) must be <= "
-            f"gmve.model_gamma ({g}); set gamma_model.burn_in_model_gamma={g}"
-        )
-    if cfg.gmve.reward not in ("analytic", "learned"):
-        raise ConfigError(f"gmve.reward must be analytic or learned, got {cfg.gmve.reward!r}")
-    if cfg.gmve.reward == "analytic" and ENVIRONMENTS[cfg.env.name].analytic_reward is None:
+    if gv.reward not in ("analytic", "learned"):
+        raise ConfigError(f"gmve.reward must be analytic or learned, got {gv.reward!r}")
+    if gv.reward == "analytic" and ENVIRONMENTS[cfg.env.name].analytic_reward is None:
         raise ConfigError(
             f"env {cfg.env.name!r} has no analytic reward module; use gmve.reward=learned"
         )
-    if cfg.gmve.reward_convention == "arrival" and cfg.gmve.reward == "analytic":
+    if gv.reward_convention not in CONVENTIONS:
+        raise ConfigError(
+            f"gmve.reward_convention must be one of {list(CONVENTIONS)}, got "
+            f"{gv.reward_convention!r} (e.g. gmve.reward_convention=departure)"
+        )
+    if gv.reward_convention == "arrival" and gv.reward == "analytic":
         raise ConfigError(
             "the environments' analytic rewards are departure-convention (r(s_t, a_t)); "
             "gmve.reward_convention=arrival would read them wrongly"
         )
-    if cfg.gamma_model.type not in GAMMA_MODEL_TYPES:
+    if gm.type not in GAMMA_MODEL_TYPES:
         raise ConfigError(
             f"gamma_model.type must be one of {GAMMA_MODEL_TYPES} (config group "
-            f"gamma_model=...), got {cfg.gamma_model.type!r}"
+            f"gamma_model=...), got {gm.type!r}"
         )
+    if gm.type != "simulator":  # a trained γ-model: its loss's samples and its γ schedule
+        with _setting("gamma_model.num_samples", "gamma_model.num_samples=1"):
+            check_positive_int(gm.num_samples, "gamma_model.num_samples")
+        for key in ("burn_in_steps", "ramp_steps"):
+            with _setting(f"gamma_model.{key}", f"gamma_model.{key}=1000"):
+                check_nonneg_int(gm[key], f"gamma_model.{key}")
     for key in ("warmup_updates", "switch_on_updates"):
-        value = cfg.gmve[key]
-        if not (isinstance(value, int) and value >= 0):
-            raise ConfigError(f"gmve.{key} must be an integer >= 0, got {value!r}")
-    try:
-        weighting = check_horizon_weighting(
-            horizon_weighting(cfg.gmve.horizon_weighting), cfg.gmve.horizon
-        )
-    except ValueError as err:
-        raise ConfigError(
-            f"gmve.horizon_weighting: {err} (e.g. gmve.horizon_weighting=mean, or "
-            "gmve.horizon_weighting=[0.5,0.5] at gmve.horizon=1)"
-        ) from None
-    if weighting in SAMPLED_WEIGHTINGS and cfg.gmve.num_samples < 2:
-        raise ConfigError(
-            f"gmve.horizon_weighting={weighting} estimates variances from the γ-model's "
-            f"rollouts: set gmve.num_samples >= 2 (got {cfg.gmve.num_samples})"
-        )
+        with _setting(f"gmve.{key}", f"gmve.{key}=0"):
+            check_nonneg_int(gv[key], f"gmve.{key}")
+    with _setting("gmve.horizon", "gmve.horizon=1"):
+        check_nonneg_int(gv.horizon, "gmve.horizon")
+    with _setting("gmve.num_samples", "gmve.num_samples=4"):
+        check_positive_int(gv.num_samples, "gmve.num_samples")
+    weighting = horizon_weighting(gv.horizon_weighting)
+    fix = "gmve.horizon_weighting=mean, or gmve.horizon_weighting=[0.5,0.5] at gmve.horizon=1"
+    with _setting("gmve.horizon_weighting", fix):  # the weighting itself, against H
+        resolve_combiner(weighting, gv.horizon)
+    with _setting("gmve.horizon_weighting", "gmve.num_samples=4"):  # the rollouts M it needs
+        resolve_combiner(weighting, gv.horizon, gv.num_samples)
     oracle_users = {
         "gmve.oracle_diagnostic": cfg.gmve.oracle_diagnostic,
         "gamma_model=simulator": cfg.gamma_model.type == "simulator",

@@ -150,7 +150,9 @@ class LinearGaussianSystem:
 
     def sample_occupancy(self, observation, action, model_gamma, num_samples, smoothing=0.0):
         """Exact samples ``[S, *B, D]`` of the (smoothed) γ-occupancy."""
-        weights, means, covs = self.occupancy_components(observation, action, model_gamma, smoothing)
+        weights, means, covs = self.occupancy_components(
+            observation, action, model_gamma, smoothing
+        )
         batch = observation.shape[:-1]
         k = torch.multinomial(weights, num_samples * max(1, batch.numel()), replacement=True)
         k = k.reshape(num_samples, *batch)
@@ -166,7 +168,9 @@ class LinearGaussianSystem:
 
     def occupancy_log_prob(self, x, observation, action, model_gamma, smoothing=0.0):
         """log density of the (smoothed) γ-occupancy at ``x [S, *B, D]`` -> ``[S, *B]``."""
-        weights, means, covs = self.occupancy_components(observation, action, model_gamma, smoothing)
+        weights, means, covs = self.occupancy_components(
+            observation, action, model_gamma, smoothing
+        )
         comps = torch.distributions.MultivariateNormal(
             means,
             covariance_matrix=covs.reshape(len(covs), *([1] * (means.ndim - 2)), *covs.shape[1:]),

@@ -77,7 +77,11 @@ class SimulatorGammaModel(GammaModelModule):
         self.dynamics = dyn
         self.model_gamma = check_model_gamma(model_gamma)
         if max_delay is None:
-            max_delay = 1 if self.model_gamma == 0 else math.ceil(math.log(1e-9) / math.log(self.model_gamma))
+            max_delay = (
+                1
+                if self.model_gamma == 0
+                else math.ceil(math.log(1e-9) / math.log(self.model_gamma))
+            )
         self.max_delay = check_positive_int(max_delay, "max_delay")
         self.observation_key, self.action_key = observation_key, action_key
         self.__dict__["actor"] = actor  # by reference: not a submodule, no parameters here

@@ -1,4 +1,5 @@
-"""The γ-MVE expansion behind `GammaMVEEstimator`: one rollout, its candidates, a combiner."""
+"""The γ-MVE expansion: one rollout, its candidates (shared by `GammaMVEEstimator` and
+`GammaModelValue`), a combiner."""
 
 from __future__ import annotations
 
@@ -12,14 +13,14 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl_gamma._checks import check_nonneg_int, check_positive_int
 from torchrl_gamma.functional.gmve import gamma_mve_value
 from torchrl_gamma.functional.horizon_weights import (
-    SAMPLED_WEIGHTINGS,
     check_horizon_weighting,
     horizons_read,
     resolve_combiner,
 )
+from torchrl_gamma.modules.actor_dist import reused_distribution
 from torchrl_gamma.modules.rollout import gamma_rollout
 
-__all__ = ["GammaMVEExpansion", "GammaExpansionMixin"]
+__all__ = ["GammaExpansionMixin", "GammaMVEExpansion", "expansion_candidates"]
 
 
 @dataclass(frozen=True)
@@ -44,22 +45,116 @@ class GammaMVEExpansion:
     variances: torch.Tensor
 
 
+def expansion_candidates(
+    start: TensorDictBase,
+    rollout: TensorDictBase | None,
+    *,
+    reward,
+    value,
+    model_gamma: float,
+    gamma: float,
+    convention: str,
+    first: int,
+    bonus=None,
+) -> torch.Tensor:
+    r"""The γ-MVE values of every rollout's first h steps, h = ``first``..H (Theorem 2).
+
+    For rollout m and horizon h, :func:`~torchrl_gamma.functional.gamma_mve_value` of the
+    rewards at its steps 1..h with the bootstrap V at its step h (h = 0: V at the start):
+
+    .. math:: \hat V_h^{(m)} = c_0 + \frac{\tilde\gamma}{1-\tilde\gamma}\sum_{n=1}^h \alpha_n
+              c(s^n) + w_h \big(V(s^h) - c(s^h)\big) \quad\text{(departure)}
+
+    Args:
+        start: ``[M, *B]`` (or ``[*B]``, broadcast) the start s^0 with its action a^0.
+        rollout: ``[M, *B, H]`` the steps s^1..s^H with a^n (``None`` for H = 0).
+        reward: ``td [*T] -> [*T, *C]``: the reward of each state and action, C its columns
+            (``()`` for one reward, ``(K,)`` for K).
+        value: ``td [*T] -> (V [*T, *C], members [K', *T, *C] or None)``, the bootstrap, or
+            ``None`` when its weight w_h is 0 (γ̃ = γ).
+        model_gamma, gamma: γ and γ̃.
+        convention: ``"departure"`` or ``"arrival"``.
+        first: the first horizon computed (``H`` for the last candidate alone).
+        bonus: ``td [*T] -> [*T]`` a per-state bonus added to the rewards (SAC's entropy
+            bonus ``-α log π``), or ``None``.
+
+    Returns:
+        ``[H + 1 - first, 1 + K', M, *B, *C]``: row 0 of the second dim is V's own value,
+        rows 1.. its members'.
+    """
+    horizon = 0 if rollout is None else rollout.batch_size[-1]
+    # the M and B dims: the step dim of the outputs comes after them
+    lead = start.batch_dims if rollout is None else rollout.batch_dims - 1
+    if rollout is None:  # H = 0: V̂_0 alone
+        rewards, steps = None, start.unsqueeze(-1)
+    else:
+        rewards = reward(rollout.copy())  # [M, *B, H, *C]
+        steps = rollout[..., max(first - 1, 0) :].select(*start.keys(True, True))
+        if first == 0:  # V at s' (with a') too
+            steps = torch.cat([start.unsqueeze(-1), steps], -1)
+    if value is None:
+        values = None
+    else:  # V at the steps first..H (with their actions): [1 + K', M, *B, *C, H + 1 - first]
+        v, members = value(steps.copy())
+        v = v.unsqueeze(0) if members is None else torch.cat([v[None], members])
+        values = v.movedim(lead + 1, -1)
+    first_reward = reward(start.copy()) if convention == "departure" else None
+    step_bonus = first_bonus = None
+    if bonus is not None:
+        first_bonus = bonus(start)
+        if rollout is not None:
+            step_bonus = bonus(rollout)
+            if step_bonus is not None:
+                step_bonus = step_bonus.reshape(rollout.batch_size)
+                first_bonus = first_bonus.reshape(start.batch_size)
+    if rewards is None:  # H = 0 (a value is then needed): no step rewards
+        rewards = values.new_zeros(*values.shape[1:-1], 0)
+    else:
+        rewards = rewards.movedim(lead, -1)  # [M, *B, *C, H]
+    columns = rewards.ndim - lead - 1
+    if step_bonus is not None and columns:  # a per-state bonus, broadcast over the columns
+        step_bonus = step_bonus.reshape(*step_bonus.shape[:-1], *[1] * columns, horizon)
+    k = 1 if values is None else values.shape[0]
+    tail = torch.zeros((), dtype=rewards.dtype, device=rewards.device)
+    return torch.stack(
+        [
+            gamma_mve_value(
+                rewards[..., :h].expand(k, *rewards.shape[:-1], h),
+                tail.expand(k, *rewards.shape[:-1]) if values is None else values[..., i],
+                model_gamma=model_gamma,
+                gamma=gamma,
+                convention=convention,
+                first_reward=first_reward,
+                step_bonus=None if step_bonus is None else step_bonus[..., :h],
+                first_bonus=first_bonus,
+            )  # [1 + K', M, *B, *C]
+            for i, h in enumerate(range(first, horizon + 1))
+        ]
+    )
+
+
 class GammaExpansionMixin:
     """The expansion half of :class:`~torchrl_gamma.value.GammaMVEEstimator`.
 
     It reads, from the class it is mixed into: ``gamma_model``, ``actor_network``,
-    ``value_network``, ``reward_network``, ``gamma`` (γ̃), ``model_gamma``, ``horizon``,
-    ``num_samples``, ``horizon_weighting``, ``reward_convention``, ``entropy_coef`` and
-    ``tensor_keys`` (``observation``, ``action``, ``sample_log_prob``, ``value_ensemble``).
+    ``value_network``, ``reward_network``, ``model_gamma``, ``horizon``, ``num_samples``,
+    ``horizon_weighting``, ``reward_convention``, ``entropy_coef``, ``tensor_keys``
+    (``observation``, ``action``, ``sample_log_prob``, ``value_ensemble``), ``gamma`` (γ̃, a
+    buffer) and ``_dists`` (a dict for the actor's reused distributions).
     """
 
-    @staticmethod
-    def _check_samples(weighting, num_samples: int) -> None:
-        if isinstance(weighting, str) and weighting in SAMPLED_WEIGHTINGS and num_samples < 2:
-            raise ValueError(
-                f"horizon_weighting={weighting!r} estimates variances from the M rollouts, so "
-                f"it needs num_samples >= 2, got {num_samples}"
-            )
+    @property
+    def _gamma(self) -> float:
+        """γ̃ as a Python float, read from the ``gamma`` buffer once per change of it (its
+        identity and version are host-side), not on every update."""
+        buffer = self.gamma
+        if not isinstance(buffer, torch.Tensor):
+            return float(buffer)
+        seen = self.__dict__.get("_gamma_seen")  # (the buffer, its version, its value)
+        if seen is None or seen[0] is not buffer or seen[1] != buffer._version:
+            seen = (buffer, buffer._version, float(buffer))
+            self.__dict__["_gamma_seen"] = seen
+        return seen[2]
 
     def expand(
         self,
@@ -88,9 +183,9 @@ class GammaExpansionMixin:
         weighting = self.horizon_weighting
         if horizon_weighting is not None:
             weighting = check_horizon_weighting(horizon_weighting)
-        combiner = resolve_combiner(weighting, h)  # fixed weights re-checked: H may have changed
-        self._check_samples(weighting, m)
-        horizons = range(h + 1) if all_horizons else horizons_read(weighting, h)
+        # fixed weights re-checked against H, any combiner against M: both may have changed
+        combiner = resolve_combiner(weighting, h, m)
+        horizons = range(h + 1) if all_horizons else horizons_read(combiner, h)
         samples, variances = self.candidate_samples(
             observation, h, m, first=horizons.start, target_params=target_params
         )
@@ -106,20 +201,6 @@ class GammaExpansionMixin:
             full = torch.cat([full.new_zeros(horizons.start, *batch), full])
         return GammaMVEExpansion(value, full, horizons, samples.mean(1), variances)
 
-    def expanded_value(
-        self, observation: torch.Tensor, target_params: TensorDictBase | None = None
-    ) -> torch.Tensor:
-        """V̂(s) for ``observation [*B, D]`` -> ``[*B]``: ``expand(...).value``."""
-        return self.expand(observation, target_params=target_params).value
-
-    def horizon_candidates(
-        self, observation: torch.Tensor, target_params: TensorDictBase | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        r"""``(candidates [H + 1, *B], variances [H + 1, *B], V̂ [*B])`` of ``observation``:
-        :meth:`expand` with ``all_horizons=True``, as a tuple."""
-        out = self.expand(observation, target_params=target_params, all_horizons=True)
-        return out.candidates, out.variances, out.value
-
     def candidate_samples(
         self,
         observation: torch.Tensor,
@@ -132,56 +213,33 @@ class GammaExpansionMixin:
         of ``observation [*B, D]``, and their variances.
 
         M = ``num_samples`` rollouts of H steps, each from its own a' ~ π(s'), under RANDOM
-        exploration; :math:`\hat V_h^{(m)}` is the γ-MVE value of rollout m's first h steps
-        with the bootstrap V at its step h (:math:`\hat V_0^{(m)} = V(s', a'_m)`). The bootstrap
-        is evaluated at the steps ``first``..H only. The variances are over the M rollouts ×
+        exploration (:func:`expansion_candidates`). The variances are over the M rollouts ×
         the K members of ``value_ensemble`` when the value network writes it, else over the M
         rollouts (0 for M = 1). The recipe's ``compile=true`` compiles this method.
 
         Returns:
             ``(samples [H + 1 - first, M, *B], variances [H + 1 - first, *B])``.
         """
-        batch = observation.shape[:-1]
         coef = self._entropy_coef()
-        with set_exploration_type(ExplorationType.RANDOM):
+        with (
+            set_exploration_type(ExplorationType.RANDOM),
+            reused_distribution(self.actor_network, self._dists),
+        ):
             start, rollout = self._sample_rollout(observation, horizon, num_samples)
-            if rollout is None:  # H = 0: V̂_0 alone
-                rewards, steps = observation.new_zeros(num_samples, *batch, 0), start.unsqueeze(-1)
-            else:
-                rewards = self._call(self.reward_network, rollout.copy())  # [M, *B, H]
-                steps = rollout[..., max(first - 1, 0) :].select(*start.keys(True, True))
-                if first == 0:  # V at s' (with a') too
-                    steps = torch.cat([start.unsqueeze(-1), steps], -1)
-            # V at the steps first..H (with their actions): [M, *B, H + 1 - first]
-            value, members = self._values(steps.copy(), target_params)
-            first_reward = None
-            if self.reward_convention == "departure":
-                first_reward = self._call(self.reward_network, start.copy())  # [M, *B]
-        bonus = None if rollout is None else self._bonus(rollout, coef)
-        first_bonus = self._bonus(start, coef)
-        if bonus is not None:
-            bonus = bonus.reshape(rewards.shape)
-            first_bonus = first_bonus.reshape(num_samples, *batch)
-        # row 0: the value network's own value; rows 1..K: its ensemble members
-        values = value.unsqueeze(0) if members is None else torch.cat([value[None], members])
-        k = values.shape[0]
-        per_sample = torch.stack(
-            [
-                gamma_mve_value(
-                    rewards[..., :h].expand(k, *rewards.shape[:-1], h),
-                    values[..., i],
-                    model_gamma=self.model_gamma,
-                    gamma=float(self.gamma),
-                    convention=self.reward_convention,
-                    first_reward=first_reward,
-                    step_bonus=None if bonus is None else bonus[..., :h],
-                    first_bonus=first_bonus,
-                )  # [K', M, *B]
-                for i, h in enumerate(range(first, horizon + 1))
-            ]
-        )  # [H + 1 - first, K', M, *B]
+            per_sample = expansion_candidates(
+                start,
+                rollout,
+                reward=lambda td: self._call(self.reward_network, td),
+                value=lambda td: self._values(td, target_params),
+                model_gamma=self.model_gamma,
+                gamma=self._gamma,
+                convention=self.reward_convention,
+                first=first,
+                bonus=lambda td: self._bonus(td, coef),
+            )  # [H + 1 - first, 1 + K', M, *B]
         samples = per_sample[:, 0]
-        spread = samples if members is None else per_sample[:, 1:].flatten(1, 2)
+        members = per_sample.shape[1] > 1
+        spread = per_sample[:, 1:].flatten(1, 2) if members else samples
         variances = spread.var(1) if spread.shape[1] > 1 else torch.zeros_like(samples[:, 0])
         return samples, variances
 

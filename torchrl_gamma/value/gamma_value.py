@@ -11,10 +11,11 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from torchrl_gamma._checks import check_discounts, check_nonneg_int, check_positive_int
-from torchrl_gamma.functional.gmve import CONVENTIONS, gamma_mve_value
+from torchrl_gamma.functional.gmve import CONVENTIONS
 from torchrl_gamma.functional.rollout_weights import terminal_weight
 from torchrl_gamma.modules.base import GammaModelModule
 from torchrl_gamma.modules.rollout import gamma_rollout
+from torchrl_gamma.value.expansion import expansion_candidates
 
 __all__ = ["GammaModelValue"]
 
@@ -30,30 +31,8 @@ def _check_module(module, name: str) -> None:
 class GammaModelValue(TensorDictModuleBase):
     r"""Action values Q^π(s, a) of K rewards at once, as reward averages over γ-model samples.
 
-    With s_0 = s, a_0 = a, a_t ~ π(s_t), a γ-model μ(·|s, a; γ) is the law of s_Δ,
-    Δ ~ Geom(1-γ) on {1, 2, …}, so for any f,
-    :math:`\sum_{t\ge1}\gamma^t E[f(s_t)] = \frac{\gamma}{1-\gamma} E_{s_e\sim\mu}[f(s_e)]`.
-    With r_π(s) = E_{a~π(s)} r(s, a) this gives, for each reward column:
-
-    *departure* (rewards r(s, a) paid for the state left; Gymnasium/TorchRL data):
-
-    .. math:: Q(s, a) = r(s, a) + \sum_{t\ge1}\gamma^t E[r_\pi(s_t)]
-              = r(s, a) + \frac{\gamma}{1-\gamma}\, E_{s_e\sim\mu(\cdot|s,a)}[r_\pi(s_e)]
-
-    (the same as r(s, a) + γ E_{s'}[V(s')] with V(s') = r_π(s') + γ/(1-γ) E_{μ(·|s')}[r_π]:
-    the γ-model started at (s, a) already contains the first transition; r_π(s_e) is read
-    as r(s_e, a_e), a_e ~ π(s_e));
-
-    *arrival* (rewards r_e(s') for the state arrived at; the appendix's convention):
-
-    .. math:: Q(s, a) = \sum_{t\ge0}\gamma^t E[r_e(s_{t+1})]
-              = \frac{1}{1-\gamma}\, E_{s_e\sim\mu(\cdot|s,a)}[r_e(s_e)].
-
-    *Longer horizon* γ̃ > γ (``gamma``): M rollouts s^n ~ μ(·|s^{n-1}, a^{n-1}),
-    a^n ~ π(s^n) of H steps from s^0 = s, a^0 = a, whose laws μ_n mix into
-    μ(·|s, a; γ̃) = Σ_n α_n μ_n (Theorem 1); the weight beyond step H is
-    Σ_{n>H} α_n μ_n = w_H E_{s^H}[μ(·|s^H, a^H; γ̃)] (α_{H+n} = w_H α_n), which a state value
-    V at γ̃ under the same convention (``value_network``) summarises:
+    With r_π(s) = E_{a~π(s)} r(s, a), α_n and w_H the rollout and terminal weights (Theorem 1,
+    Lemma 1) and μ_n the law of the n-th step of a rollout from (s, a):
 
     .. math::
 
@@ -63,53 +42,29 @@ class GammaModelValue(TensorDictModuleBase):
         \text{arrival:}\quad Q(s, a) = \frac{1}{1-\tilde\gamma}\sum_{n=1}^H \alpha_n
             E_{\mu_n}[r_e] + w_H\, E_{\mu_H}[V]
 
-    These are :func:`~torchrl_gamma.functional.gamma_mve_value` with the rollout started at
-    the given (s, a) (:class:`~torchrl_gamma.GammaMVEEstimator` starts it at (s', a' ~ π(s'))
-    for V̂(s')), broadcast over the K columns. γ̃ = γ is the case α_1 = 1, w_H = 0: the two
-    formulas above, from one γ-model step whatever the horizon, without a value network.
+    At γ̃ = γ (``gamma=None``) one γ-model step carries all the weight (α_1 = 1, w_H = 0):
+    :math:`Q = r(s, a) + \frac{\gamma}{1-\gamma} E_{s_e\sim\mu}[r_\pi(s_e)]` (departure), no
+    value network. The γ-model is sampled once (M rollouts of H steps) and the reward network
+    once on all the samples: its K columns are K rewards for about the cost of one. Each Q is a
+    mean over M rollouts (its standard deviation falls as 1/√M). The networks are held by
+    reference (no parameters of its own). The guide's "The value of any reward" section has
+    the derivation and the variance.
 
-    *One sampling pass for K rewards*: the γ-model is sampled once (H steps of M rollouts),
-    the actor once per step, and the reward network once on all the samples (and, in the
-    departure convention, once on the B start pairs for r(s, a)); its K columns are K
-    rewards, so 16 rewards cost about what one does. Each Q is a Monte-Carlo mean over M
-    rollouts: its standard deviation is that of one rollout's term divided by √M (at γ̃ = γ:
-    sd(r_π(s_e)) γ/(1-γ) / √M in the departure convention, sd(r_e(s_e)) / (1-γ) / √M in the
-    arrival one).
-
-    The γ-model, actor, reward and value networks are held by reference, not registered as
-    submodules: this module has no parameters of its own, so it adds none to an optimiser or
-    a loss it sits beside (move the networks to a device themselves). Sampling is under
-    RANDOM exploration (a_e ~ π); gradients flow where the networks allow (wrap the call in
-    ``torch.no_grad()`` for evaluation).
-
-    See Janner et al. 2020, Theorem 1/2.
+    Shapes: reads ``observation [*B, obs_dim]`` and ``action [*B, act_dim]``, writes
+    ``state_action_value [*B, K]`` (keys: :meth:`set_keys`).
 
     Args:
-        gamma_model: any :class:`~torchrl_gamma.GammaModelModule` μ(·|s, a; γ) of π; only
-            ``sample`` is used.
-        actor_network: TorchRL actor π reading ``observation`` ``[*, obs_dim]``, writing
-            ``action`` ``[*, act_dim]`` (sampled under RANDOM exploration).
-        reward_network: reads ``observation`` (and ``action``), writes ``reward`` ``[*, K]``:
-            K reward columns (``[*, 1]`` for one reward). Departure: r(s, a); arrival: r_e(s).
+        gamma_model: any :class:`~torchrl_gamma.GammaModelModule` μ(·|s, a; γ) of π.
+        actor_network: π, reading ``observation``, writing ``action``.
+        reward_network: reads ``observation`` (and ``action``), writes ``reward [*, K]``:
+            departure r(s, a), arrival r_e(s).
         model_gamma: the γ-model's discount γ ∈ [0, 1).
-        gamma: the value's discount γ̃ ∈ [γ, 1); ``None`` (default) means γ.
-        horizon: γ-model rollout steps H >= 0; must be >= 1 when γ̃ > γ (re-weighting needs a
-            rollout), ignored when γ̃ = γ (one step carries all the weight).
-        value_network: a state value V at γ̃, under ``reward_convention``, reading
-            ``observation`` (and the rollout's ``action`` a^H, if it wants), writing
-            ``state_value`` ``[*, K]``: one column per reward (``[*, 1]`` only for K = 1,
-            since one tail value for K different rewards is wrong). Needed when γ̃ > γ; not
-            called when γ̃ = γ.
-        num_samples: rollouts M >= 1 per (s, a); the default 64 makes the standard deviation
-            of Q an eighth of one rollout's.
+        gamma: the value discount γ̃ ∈ [γ, 1); ``None`` (default) means γ.
+        horizon: rollout steps H, >= 1 when γ̃ > γ (ignored at γ̃ = γ).
+        value_network: V at γ̃ under ``reward_convention``, writing ``state_value [*, K]``;
+            needed when γ̃ > γ.
+        num_samples: rollouts M per (s, a).
         reward_convention: ``"departure"`` (default) or ``"arrival"``.
-
-    Reads ``observation`` ``[*B, obs_dim]`` and ``action`` ``[*B, act_dim]`` (any number of
-    batch dims); writes ``state_action_value`` ``[*B, K]`` (keys: :meth:`set_keys`).
-
-    Returns:
-        ``forward`` returns the input TensorDict with ``state_action_value`` set;
-        :meth:`action_value` returns the ``[*B, K]`` tensor itself.
 
     Example:
         >>> import torch
@@ -218,6 +173,13 @@ class GammaModelValue(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         keys = self.tensor_keys
+        missing = [k for k in self.in_keys if tensordict.get(k, None) is None]
+        if missing:
+            raise KeyError(
+                f"GammaModelValue reads {self.in_keys}, but the input has no {missing} (its keys:"
+                f" {sorted(map(str, tensordict.keys(True, True)))}); add them or "
+                "set_keys(observation=..., action=...) to the keys it has"
+            )
         value = self.action_value(tensordict.get(keys.observation), tensordict.get(keys.action))
         tensordict.set(keys.state_action_value, value)
         return tensordict
@@ -225,6 +187,17 @@ class GammaModelValue(TensorDictModuleBase):
     def action_value(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Q(s, a) ``[*B, K]`` of ``observation [*B, obs_dim]`` and ``action [*B, act_dim]``."""
         keys = self.tensor_keys
+        for name, x in (("observation", observation), ("action", action)):
+            if not isinstance(x, torch.Tensor) or x.ndim == 0:
+                raise ValueError(
+                    f"{name} must be a tensor [*B, {name}_dim], got "
+                    f"{type(x).__name__ if not isinstance(x, torch.Tensor) else 'a scalar'}"
+                )
+        if observation.shape[:-1] != action.shape[:-1]:
+            raise ValueError(
+                f"observation {list(observation.shape)} and action {list(action.shape)} must "
+                "share their batch dims [*B]"
+            )
         reweight = self.gamma > self.model_gamma
         rollout = gamma_rollout(
             self.gamma_model,
@@ -236,34 +209,35 @@ class GammaModelValue(TensorDictModuleBase):
             observation_key=keys.observation,
             action_key=keys.action,
         )  # [M, *B, H]
-        rewards = self._columns(self.reward_network, rollout, keys.reward, "reward_network")
-        k = rewards.shape[-1]
-        first_reward = None
-        if self.reward_convention == "departure":  # r(s, a) of the given action
-            batch = observation.shape[:-1]
-            start = TensorDict(
-                {keys.observation: observation, keys.action: action},
-                batch_size=batch,
-                device=observation.device,
+        start = TensorDict(
+            {keys.observation: observation, keys.action: action},
+            batch_size=observation.shape[:-1],
+            device=observation.device,
+        )  # [*B]: broadcast against the M rollouts
+        columns = {}
+
+        def reward(td):
+            out = self._columns(
+                self.reward_network, td, keys.reward, "reward_network", columns.get("k")
             )
-            first_reward = self._columns(
-                self.reward_network, start, keys.reward, "reward_network", k
-            )
-        if reweight:
-            tail = self._columns(
-                self.value_network, rollout[..., -1], keys.value, "value_network", k
-            )
-            tail = tail.mean(0)  # E_{μ_H}[V]: [*B, K]
-        else:  # w_H = 0
-            tail = rewards.new_zeros(rewards.shape[1:-2] + (k,))
-        return gamma_mve_value(
-            rewards.mean(0).movedim(-1, -2),  # E_{μ_n}[r]: [*B, K, H]
-            tail,
+            columns.setdefault("k", out.shape[-1])
+            return out
+
+        def value(td):
+            out = self._columns(self.value_network, td, keys.value, "value_network", columns["k"])
+            return out, None
+
+        per_sample = expansion_candidates(
+            start,
+            rollout,
+            reward=reward,
+            value=value if reweight else None,
             model_gamma=self.model_gamma,
             gamma=self.gamma,
             convention=self.reward_convention,
-            first_reward=first_reward,
-        )
+            first=rollout.batch_size[-1],
+        )  # [1, 1, M, *B, K]
+        return per_sample[0, 0].mean(0)
 
     @staticmethod
     def _columns(module, td: TensorDictBase, key, name: str, k: int | None = None):
@@ -282,10 +256,11 @@ class GammaModelValue(TensorDictModuleBase):
             or list(value.shape[:-1]) != batch
             or (k is not None and value.shape[-1] != k)
         ):
+            also = "" if k is None else ", as many as the reward network wrote"
             raise ValueError(
-                f"{name} must write {key!r} of shape [*B, K] = {expected} (one column per reward"
-                f"{'' if k is None else ', as many as the reward network wrote'}), got "
-                f"{list(value.shape)}; a single reward or value is [*B, 1]"
+                f"{name} must write {key!r} of shape [*T, K] = {expected} on a batch T = {batch}"
+                f" (one column per reward{also}), got {list(value.shape)}; a single reward or "
+                "value is [*T, 1]"
             )
         return value
 

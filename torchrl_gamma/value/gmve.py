@@ -57,81 +57,43 @@ class GammaMVETarget:
 class GammaMVEEstimator(GammaExpansionMixin, TD0Estimator):
     r"""γ-MVE value targets (Janner et al. 2020, Theorem 2), drop-in for TorchRL losses.
 
-    For a transition batch it returns the TD target with the next state's value replaced by
-    the γ-model value expansion:
-
     .. math::
 
-        y_t = r_t + \tilde\gamma\,(1 - \text{terminated}_t)\,\hat V(s_{t+1}).
+        y_t = r_t + \tilde\gamma\,(1 - \text{terminated}_t)\,\hat V(s_{t+1}), \qquad
+        \hat V = \sum_{h=0}^{H} w_h \hat V_h,
 
-    One rollout computes every candidate: M rollouts of H γ-model steps started at
-    ``(s_{t+1}, a'_m), a'_m ~ π(s_{t+1})``, and for each rollout m and horizon h the γ-MVE value
-    :math:`\hat V_h^{(m)}` of its first h steps bootstrapped with V at step h
-    (:func:`~torchrl_gamma.functional.gamma_mve_value`; departure:
-    :math:`\hat V_H = r_π(s') + \frac{\tilde\gamma}{1-\tilde\gamma}\sum_n α_n E_{μ_n}[r_π]
-    + w_H E_{μ_H}[V - r_π]`, arrival: the appendix's formula; :math:`\hat V_0 = V(s', a')`).
-    A *combiner* (``horizon_weighting``) turns them into :math:`\hat V`. ``r_π = r - α_ent log
-    π`` carries the entropy bonus when ``entropy_coef`` is non-zero (SAC).
+        \hat V_h = r_π(s') + \frac{\tilde\gamma}{1-\tilde\gamma}\sum_{n=1}^{h} α_n
+        E_{μ_n}[r_π] + w_h^{\text{tail}} E_{μ_h}[V - r_π] \quad (\hat V_0 = V(s', a')),
 
-    * ``horizon=0``: exactly TorchRL's TD(0) target (``V̂ = V``; the next value is read from
-      ``("next", value)`` when present — SACLoss puts its own there — else computed by
-      ``value_network``).
-    * ``model_gamma=0`` with a single-step model: the H-step MVE target (Remark 2).
+    from M rollouts of H γ-model steps started at ``(s', a'_m)``, ``a'_m ~ π(s')``, with
+    ``r_π = r - α_ent log π`` (SAC's entropy bonus when ``entropy_coef`` is non-zero), α_n and
+    :math:`w_h^{\text{tail}}` the rollout and terminal weights (Theorem 1, Lemma 1). A
+    *combiner* (``horizon_weighting``) gives the weights :math:`w_h`. ``horizon=0`` or
+    ``td0_weight=1`` is exactly TorchRL's TD(0) target. The guide's "γ-MVE targets in SACLoss"
+    section has the combiners, the reward conventions, diagnostics and keys.
 
-    It subclasses TorchRL's ``TD0Estimator`` (hence ``ValueEstimatorBase``): keys via
-    ``self.tensor_keys`` / ``set_keys`` (``observation`` and ``action`` added to the usual
-    ``reward``, ``done``, ``terminated``, ``value``, ``sample_log_prob``), ``steps_to_next_obs``
-    honoured, no gradients unless ``differentiable=True``, sampling under RANDOM exploration.
-    The γ-model, actor, value and reward networks are held by reference, never registered as
-    submodules, so their parameters cannot leak into the optimiser of a loss it is attached to.
-
-    Diagnostics come from what it returns: :meth:`target` gives the target with the
-    expansion's candidates and weights (:class:`GammaMVETarget`), for any horizon, number of
-    rollouts or TD(0) weight passed explicitly, without changing the estimator; a loss calls
-    :meth:`value_estimate` itself, so :meth:`recording` hands its caller those results.
+    Shapes: a transition batch ``[*B]`` with ``observation [*B, D]``, ``("next", ...)``
+    entries and ``reward``/``done``/``terminated`` ``[*B, 1]``; :meth:`value_estimate` returns
+    ``[*B, 1]``.
 
     Args:
-        gamma_model: any :class:`GammaModelModule`; only ``sample`` is used.
-        actor_network: TorchRL actor reading ``observation``, writing ``action`` (and
-            ``sample_log_prob`` when ``entropy_coef`` is non-zero).
-        value_network: reads ``observation``, writes its first out key (the bootstrap V).
-        reward_network: reads ``observation`` (and ``action``), writes its first out key.
-        gamma: value discount γ̃.
+        gamma_model: any :class:`GammaModelModule` (only ``sample`` is used), held by
+            reference (its parameters never join the loss's).
+        actor_network: reads ``observation``, writes ``action`` (and ``sample_log_prob``
+            when ``entropy_coef`` is non-zero).
+        value_network: reads ``observation`` (and ``action``), writes the bootstrap V (and
+            optionally ``value_ensemble`` ``[*B, K]`` for the variances).
+        reward_network: reads ``observation`` (and ``action``), writes r.
+        gamma: the value discount γ̃.
         model_gamma: the γ-model's discount γ <= γ̃.
         horizon: γ-model steps H >= 0.
-        num_samples: rollouts per next state M >= 1 (each with its own a' ~ π(s')).
+        num_samples: rollouts M per next state.
         reward_convention: ``"departure"`` (TorchRL/Gymnasium data) or ``"arrival"``.
-        entropy_coef: α of the entropy bonus ``-α log π``: a float or a zero-argument callable
-            returning the current value (SAC's α changes during training).
-        td0_weight: w ∈ [0, 1], the one way to mix TD(0) in: the convex mixture
-            ``y = w y_TD(0) + (1 - w) y_γ-MVE``, set by the caller at any time (``1`` during
-            a warm-up, ramped down for a smooth switch-on, as the recipe's
-            ``gmve.warmup_updates`` and ``gmve.switch_on_updates`` do). ``0`` (the default)
-            computes exactly the γ-MVE target (no TD(0) work), ``1`` exactly TD(0) (no γ-model
-            sample drawn).
-        horizon_weighting: the combiner of the candidates
-            (:mod:`torchrl_gamma.functional.horizon_weights`), by name or as a callable
-            ``(samples [H + 1, M, *B], variances [H + 1, *B]) -> (value [*B], weights
-            [H + 1, *B])``:
-
-            * ``"last"`` (default; alias ``"none"``, its old name):
-              :math:`\hat V = \hat V_H`, the paper's γ-MVE value
-              (:func:`~torchrl_gamma.functional.combine_last`). The estimator defaults to
-              the paper's formula; the recipe defaults to ``"inverse_variance"`` at M = 4,
-              chosen by the control benchmark (``docs/results/control.md``);
-            * ``"mean"``: MVE's mean over V̂_0..V̂_H (Feinberg et al. 2018);
-            * ``"inverse_variance"``: STEVE's per-transition inverse-variance weights
-              (Buckman et al. 2018), the variances over the M rollouts and, when the value
-              network writes ``value_ensemble`` ``[*B, K]`` (SAC's target critics through
-              :meth:`from_sac_loss`), the K members. Needs ``num_samples >= 2``;
-            * ``"shrinkage"``: :math:`\hat V_0 + \beta (\hat V_H - \hat V_0)`, β from the M
-              paired rollout differences. Needs ``num_samples >= 2``;
-            * fixed weights ``(w_0, …, w_H)`` (non-negative, summing to 1), e.g. ``(1, 0)``:
-              V̂_0, V(s') averaged over the M rollouts' next actions (a candidate, not
-              SACLoss's TD(0) target: that one is ``td0_weight``).
-
-            Each candidate's value is the mean over the M rollouts of the value network's own
-            output (SAC: the min over critics).
+        entropy_coef: α_ent, a float or a zero-argument callable (SAC's current α).
+        td0_weight: w in ``y = w y_TD(0) + (1 - w) y_γ-MVE`` (1: TD(0), 0: γ-MVE).
+        horizon_weighting: ``"inverse_variance"`` (STEVE's weights), ``"last"`` (the paper's
+            V̂_H), ``"mean"``, ``"shrinkage"``, fixed weights ``(w_0, …, w_H)`` or a combiner
+            (:mod:`torchrl_gamma.functional.horizon_weights`).
         differentiable: keep gradients through the estimate.
 
     Example:
@@ -146,7 +108,7 @@ class GammaMVEEstimator(GammaExpansionMixin, TD0Estimator):
         ...     value_network=lin(3, 1, ["observation"], ["state_value"]),
         ...     reward_network=TensorDictModule(lambda o, a: -o.pow(2).sum(-1, keepdim=True),
         ...                                     ["observation", "action"], ["reward"]),
-        ...     gamma=0.99, model_gamma=0.8, horizon=3, num_samples=4)
+        ...     gamma=0.99, model_gamma=0.8, horizon=3)
         >>> td = TensorDict({"observation": torch.randn(5, 3), "action": torch.randn(5, 1),
         ...     "next": {"observation": torch.randn(5, 3), "reward": torch.randn(5, 1),
         ...              "done": torch.zeros(5, 1, dtype=torch.bool),
@@ -224,8 +186,9 @@ class GammaMVEEstimator(GammaExpansionMixin, TD0Estimator):
         self.entropy_coef = entropy_coef
         self.td0_weight = td0_weight
         self.horizon_weighting = horizon_weighting
-        resolve_combiner(self.horizon_weighting, self.horizon)  # fixed weights: H + 1 of them
-        self._check_samples(self.horizon_weighting, self.num_samples)
+        # fixed weights: H + 1 of them; any combiner: the rollouts M it declares it needs
+        resolve_combiner(self.horizon_weighting, self.horizon, self.num_samples)
+        self.__dict__["_dists"] = {}  # the actor's reused distributions (no host sync)
         self.__dict__["_records"] = None
         self.__dict__["gamma_model"] = gamma_model
         self.__dict__["actor_network"] = actor_network

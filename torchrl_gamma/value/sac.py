@@ -14,6 +14,8 @@ from torch.func import functional_call
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules.distributions.utils import rsample_and_log_prob
 
+from torchrl_gamma.modules.actor_dist import reused_distribution
+
 __all__ = ["SACPolicy", "SACSoftValue", "sac_alpha"]
 
 
@@ -52,7 +54,7 @@ def _leading_copies(tensordict: TensorDictBase, keys) -> int:
     return tensordict.batch_size[0]
 
 
-def _sample_with_log_prob(loss, tensordict: TensorDictBase):
+def _sample_with_log_prob(loss, tensordict: TensorDictBase, cache: dict):
     """a ~ π(s) (rsample) and log π(a|s) with the loss's actor. An input that is n copies of
     one batch (:func:`_leading_copies`) runs the actor network once and draws the n samples
     with ``sample_shape=(n,)``: the same noise, in the same order, as n rows would draw."""
@@ -61,6 +63,7 @@ def _sample_with_log_prob(loss, tensordict: TensorDictBase):
         set_exploration_type(ExplorationType.RANDOM),
         loss.actor_network_params.to_module(loss.actor_network, preserve_module_state=False),
         set_composite_lp_aggregate(True),
+        reused_distribution(loss.actor_network, cache),
     ):
         if copies:
             dist = loss.actor_network.get_dist(tensordict[0])
@@ -96,11 +99,12 @@ class SACPolicy(TensorDictModuleBase):
     def __init__(self, loss, log_prob_key="action_log_prob") -> None:
         super().__init__()
         self.__dict__["loss"] = loss
+        self.__dict__["_dists"] = {}  # the actor's reused distributions
         self.in_keys = list(loss.actor_network.in_keys)
         self.out_keys = [loss.tensor_keys.action, log_prob_key]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action, log_prob = _sample_with_log_prob(self.loss, tensordict)
+        action, log_prob = _sample_with_log_prob(self.loss, tensordict, self._dists)
         tensordict.set(self.out_keys[0], action)
         tensordict.set(self.out_keys[1], log_prob)
         return tensordict
@@ -130,6 +134,7 @@ class SACSoftValue(TensorDictModuleBase):
     ) -> None:
         super().__init__()
         self.__dict__["loss"] = loss
+        self.__dict__["_dists"] = {}  # the actor's reused distributions
         self.log_prob_key = log_prob_key
         self.ensemble_key = ensemble_key
         self.version = loss._version
@@ -150,7 +155,7 @@ class SACSoftValue(TensorDictModuleBase):
         action = tensordict.get(loss.tensor_keys.action, None)
         log_prob = tensordict.get(self.log_prob_key, None)
         if action is None or log_prob is None:
-            action, log_prob = _sample_with_log_prob(loss, tensordict)
+            action, log_prob = _sample_with_log_prob(loss, tensordict, self._dists)
         td = tensordict.select(*loss.qvalue_network.in_keys, strict=False).copy()
         td.set(loss.tensor_keys.action, action)
         q = _target_critics(loss, td)  # [K, *B, 1]
