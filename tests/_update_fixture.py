@@ -35,6 +35,7 @@ def load_golden() -> dict[str, list[dict[str, float]]]:
         for case, steps in golden.items()
     }
 
+
 # name -> (config name, overrides, number of updates)
 CASES = {
     "sac": ("sac", [], 4),

@@ -101,7 +101,9 @@ def test_gradients_reach_exactly_the_gamma_model(objective):
 @pytest.mark.parametrize("objective", ["gan", "lsgan"])
 def test_gan_generator_and_discriminator_losses_are_separable(objective):
     model, pi = gan(), actor()
-    loss = GammaModelLoss(model, actor_network=pi, model_gamma=0.8, objective=objective, num_samples=4)
+    loss = GammaModelLoss(
+        model, actor_network=pi, model_gamma=0.8, objective=objective, num_samples=4
+    )
     out = loss(batch(16))
     out["loss_gamma_model"].backward(retain_graph=True)
     assert all(g is not None and g.abs().sum() > 0 for g in _grads(model.generator).values())
@@ -312,7 +314,8 @@ def test_loss_defaults_paper_samples_per_pair():
     default = GammaModelLoss(flow(), actor_network=actor(), model_gamma=0.5)
     assert default.objective == "mle" and default.num_samples == 1 and default.sample_gamma is None
     assert (
-        GammaModelLoss(gan(), actor_network=actor(), model_gamma=0.5, objective="gan").num_samples == 512
+        GammaModelLoss(gan(), actor_network=actor(), model_gamma=0.5, objective="gan").num_samples
+        == 512
     )
 
 
@@ -370,7 +373,9 @@ def test_trainer_gan_uses_two_optimizers():
     from torchrl_gamma import GammaModelTrainer
 
     model = gan()
-    loss = GammaModelLoss(model, actor_network=actor(), model_gamma=0.8, objective="gan", num_samples=4)
+    loss = GammaModelLoss(
+        model, actor_network=actor(), model_gamma=0.8, objective="gan", num_samples=4
+    )
     trainer = GammaModelTrainer(loss, lr=1e-2, discriminator_lr=1e-3, betas=(0.5, 0.9))
     gen = {id(p) for g in trainer.optimizer.param_groups for p in g["params"]}
     disc = {id(p) for g in trainer.discriminator_optimizer.param_groups for p in g["params"]}

@@ -177,9 +177,7 @@ def test_tail_reads_the_value_network(mdp, rewards, convention):
     gt, horizon = 0.9, 2
     table = rewards[convention]
     v = exact_values(mdp, table, gt, convention) + 1.0
-    q = q_table(
-        make_value(mdp, rewards, convention, gamma=gt, horizon=horizon, values=v), mdp
-    )
+    q = q_table(make_value(mdp, rewards, convention, gamma=gt, horizon=horizon, values=v), mdp)
     mean, std = rollout_moments(mdp, table, GAMMA, gt, horizon, v, convention)
     tol = Z_TOL * std / NUM_SAMPLES**0.5
     assert ((q - mean).abs() <= tol).all(), ((q - mean).abs() / tol).max()
@@ -473,15 +471,16 @@ def _zeros(out_key, k=None):
         (
             _zeros("reward"),
             None,
-            r"reward_network must write 'reward' of shape \[\*B, K\] = \[4, 15, 1, K\] \(one "
-            r"column per reward\), got \[4, 15, 1\]",
+            r"reward_network must write 'reward' of shape \[\*T, K\] = \[4, 15, 1, K\] on a batch "
+            r"T = \[4, 15, 1\] \(one column per reward\), got \[4, 15, 1\]",
         ),
         (_zeros("reward", 2), _zeros("v", 2), r"value_network did not write 'state_value'"),
         (
             _zeros("reward", 2),
             _zeros("state_value", 1),
-            r"value_network must write 'state_value' of shape \[\*B, K\] = \[4, 15, 2\] \(one "
-            r"column per reward, as many as the reward network wrote\), got \[4, 15, 1\]",
+            r"value_network must write 'state_value' of shape \[\*T, K\] = \[4, 15, 1, 2\] on a "
+            r"batch T = \[4, 15, 1\] \(one column per reward, as many as the reward network "
+            r"wrote\), got \[4, 15, 1, 1\]",
         ),
     ],
     ids=["reward-key", "reward-shape", "value-key", "value-columns"],

@@ -98,7 +98,7 @@ def test_a_callable_combiner_is_used_as_given():
     _, by_fn = sac_estimator(lambda samples, variances: combine_mean(samples, variances))
     obs = transitions()["next", "observation"]
     assert torch.equal(
-        _seeded(lambda: by_fn.expanded_value(obs)), _seeded(lambda: by_name.expanded_value(obs))
+        _seeded(lambda: by_fn.expand(obs).value), _seeded(lambda: by_name.expand(obs).value)
     )
 
     def bad(samples, variances):

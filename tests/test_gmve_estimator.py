@@ -68,7 +68,7 @@ def _mc_check(est, mdp, expected, rows=400):
     1e-4 for float32 arithmetic: a false failure has probability < 1e-6 per state.
     """
     states = torch.arange(mdp.num_states).repeat_interleave(rows)
-    estimates = est.expanded_value(mdp.one_hot(states)).double().reshape(mdp.num_states, rows)
+    estimates = est.expand(mdp.one_hot(states)).value.double().reshape(mdp.num_states, rows)
     mean, sem = estimates.mean(1), estimates.std(1) / rows**0.5
     assert ((mean - expected).abs() <= 5 * sem + 1e-4).all(), (mean, expected, sem)
     return sem
@@ -130,7 +130,7 @@ def test_wrong_convention_is_biased():
     mdp.arrival_rewards = mdp.policy_rewards.clone()  # same reward table, other reading
     est = _finite_estimator(mdp, g, gt, 3, v_true, "arrival", m=4)
     states = torch.arange(5).repeat_interleave(400)
-    mean = est.expanded_value(mdp.one_hot(states)).double().reshape(5, 400).mean(1)
+    mean = est.expand(mdp.one_hot(states)).value.double().reshape(5, 400).mean(1)
     assert (mean - v_true).abs().max() > 0.3
 
 
@@ -146,7 +146,7 @@ def test_single_step_model_gives_h_step_mve():
     V = torch.randn(S, dtype=torch.float64)
     gt, H = 0.9, 4
     est = _finite_estimator(mdp, 0.0, gt, H, V, "departure", m=1)
-    got = est.expanded_value(mdp.one_hot(torch.arange(S))).double()
+    got = est.expand(mdp.one_hot(torch.arange(S))).value.double()
     expected = torch.zeros(S, dtype=torch.float64)
     for s0 in range(S):
         s = s0
@@ -319,7 +319,7 @@ def test_entropy_without_log_prob_raises():
     actor = TensorDictModule(lambda o: o[..., :2], ["observation"], ["action"])
     est = GammaMVEEstimator(**_kwargs(actor_network=actor, entropy_coef=0.1))
     with pytest.raises(ValueError, match="entropy_coef is non-zero but the actor did not write"):
-        est.expanded_value(mdp.one_hot(torch.arange(4)))
+        est.expand(mdp.one_hot(torch.arange(4)))
 
 
 def test_estimator_keys():

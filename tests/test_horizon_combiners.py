@@ -1,5 +1,5 @@
 """The horizon combiners of `functional/horizon_weights.py`: exact values on hand-checkable
-candidates, their weights, the registry and its alias."""
+candidates, their weights, the registry and what each combiner declares it needs."""
 
 import pytest
 import torch
@@ -9,11 +9,11 @@ from torchrl_gamma.functional.horizon_weights import (
     HORIZON_WEIGHTINGS,
     check_horizon_weighting,
     combine_fixed,
-    combine_horizons,
     combine_inverse_variance,
     combine_last,
     combine_mean,
     combine_shrinkage,
+    horizon_combiner,
     horizons_read,
     resolve_combiner,
 )
@@ -126,23 +126,56 @@ def test_registry_names_and_no_old_alias():
         resolve_combiner("steve")
 
 
-def test_horizons_read():
-    assert horizons_read("last", 2) == range(2, 3)
-    assert horizons_read("shrinkage", 2) == horizons_read((0.25, 0.25, 0.5), 2) == range(3)
-    assert horizons_read(combine_last, 2) == range(3)  # a callable gets every candidate
-    assert horizons_read("last", 0) == range(0, 1)
+def test_horizons_read_follows_what_the_combiner_declares():
+    assert horizons_read(resolve_combiner("last"), 2) == range(2, 3)
+    assert horizons_read(combine_last, 2) == range(2, 3)  # the callable itself: the same
+    assert horizons_read(resolve_combiner("shrinkage"), 2) == range(3)
+    assert horizons_read(resolve_combiner((0.25, 0.25, 0.5), 2), 2) == range(3)
+    assert horizons_read(lambda s, v: combine_mean(s, v), 2) == range(3)  # undeclared: all
+    assert horizons_read(combine_last, 0) == range(0, 1)
 
 
-def test_combine_horizons_is_the_combiners_on_the_means():
+@pytest.mark.parametrize(
+    "weighting,needs",
+    [
+        ("last", 1),
+        ("mean", 1),
+        ("inverse_variance", 2),
+        ("shrinkage", 2),
+        ((0.5, 0.5), 1),
+        (combine_inverse_variance, 2),
+        (combine_shrinkage, 2),
+        (combine_mean, 1),
+    ],
+)
+def test_named_and_callable_combiners_are_checked_the_same_way(weighting, needs):
+    assert resolve_combiner(weighting, 1, needs) is not None
+    if needs > 1:
+        with pytest.raises(ValueError, match=f"needs num_samples >= {needs}, got 1"):
+            resolve_combiner(weighting, 1, 1)
+
+
+def test_a_user_combiner_declares_its_needs():
+    @horizon_combiner(min_samples=3, last_only=True)
+    def mine(samples, variances):
+        return combine_last(samples, variances)
+
+    assert resolve_combiner(mine, 2, 3) is mine
+    assert horizons_read(mine, 2) == range(2, 3)
+    with pytest.raises(ValueError, match=r"horizon_weighting=mine .* needs num_samples >= 3"):
+        resolve_combiner(mine, 2, 2)
+
+
+def test_the_combiners_on_one_rollout_are_their_values_on_the_means():
+    """A candidate mean is a one-rollout sample: the combiners that read only means (and the
+    variances given) give the same value on ``means.unsqueeze(1)`` as on the rollouts."""
     variances = torch.tensor([[1.0, 2.0], [3.0, 2.0], [1.5, 4.0]])
-    for weighting, combiner in [
-        ("mean", combine_mean),
-        ("inverse_variance", combine_inverse_variance),
-    ]:
+    for combiner in (combine_mean, combine_inverse_variance, combine_last):
         torch.testing.assert_close(
-            combine_horizons(MEANS, weighting, variances),
+            combiner(MEANS.unsqueeze(1), variances)[0],
             combiner(SAMPLES, variances)[0],
             rtol=0,
             atol=1e-6,
         )
-    assert torch.equal(combine_horizons(MEANS, (0.0, 0.0, 1.0)), MEANS[2])
+    fixed = combine_fixed(MEANS.unsqueeze(1), weights=(0.0, 0.0, 1.0))[0]
+    assert torch.equal(fixed, MEANS[2])

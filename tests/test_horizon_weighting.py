@@ -1,4 +1,4 @@
-"""Horizon weighting of γ-MVE targets (issue 13): MVE's mean, STEVE's inverse variance, and the
+"""Horizon weighting of γ-MVE targets: MVE's mean, STEVE's inverse variance, and the
 shrinkage of the expansion's correction towards TD(0)."""
 
 import pytest
@@ -8,7 +8,7 @@ from tensordict.nn import TensorDictModule
 
 from torchrl_gamma import GammaModelModule, GammaMVEEstimator
 from torchrl_gamma.functional.horizon_weights import (
-    combine_horizons,
+    combine_inverse_variance,
     inverse_variance_weights,
     shrinkage_weight,
 )
@@ -37,17 +37,27 @@ def test_zero_variance_takes_all_the_weight_exactly():
 
 
 @pytest.mark.parametrize("bad", [torch.tensor([-1.0, 1.0]), torch.tensor([float("nan"), 1.0])])
-def test_bad_variances_raise(bad):
+def test_bad_variances_raise_when_validated(bad):
     with pytest.raises(ValueError, match="finite and non-negative"):
-        inverse_variance_weights(bad)
+        inverse_variance_weights(bad, validate=True)
+    # unvalidated (the update path: no host sync), an invalid input gives invalid weights
+    assert not bool(torch.isfinite(inverse_variance_weights(bad)).all()) or bool(
+        (inverse_variance_weights(bad) < 0).any()
+    )
 
 
-def test_combine_horizons_errors():
-    v = torch.zeros(2, 3)
+def test_inverse_variance_needs_variances_of_the_candidates_shape():
+    samples = torch.zeros(2, 4, 3)  # H = 1, M = 4, B = 3
     with pytest.raises(ValueError, match="inverse_variance needs variances"):
-        combine_horizons(v, "inverse_variance")
-    with pytest.raises(ValueError, match="weighting must be 'mean' or 'inverse_variance'"):
-        combine_horizons(v, "steve")
+        combine_inverse_variance(samples, None)
+    with pytest.raises(ValueError, match="inverse_variance needs variances"):
+        combine_inverse_variance(samples, torch.ones(3))
+
+
+def all_candidates(est, obs):
+    """``(candidates, variances, value)`` of one expansion with every candidate computed."""
+    out = est.expand(obs, all_horizons=True)
+    return out.candidates, out.variances, out.value
 
 
 # ----------------------------------------------------------------- estimator
@@ -65,7 +75,7 @@ def test_last_candidate_is_todays_gamma_mve_value(horizon):
     _, plain = sac_estimator("last", horizon)
     _, combined = sac_estimator("mean", horizon)
     torch.manual_seed(5)
-    expected = plain.expanded_value(obs)
+    expected = plain.expand(obs).value
     torch.manual_seed(5)
     cands, var, mean, weights = _expand(combined, obs)
     assert cands.shape == var.shape == (horizon + 1, 32)
@@ -130,7 +140,7 @@ def test_inverse_variance_weights_follow_the_candidates_variances():
     est = _deterministic_estimator("inverse_variance", horizon=1, value_noise=1.0)
     obs = transitions()["next", "observation"]
     torch.manual_seed(0)
-    cands, var, combined = est.horizon_candidates(obs)
+    cands, var, combined = all_candidates(est, obs)
     assert (var > 0).all()
     w = (1 / var) / (1 / var).sum(0)
     torch.testing.assert_close(combined, (w * cands).sum(0))
@@ -160,7 +170,7 @@ def test_exact_gamma_model_candidates_are_all_unbiased():
     mdp, v_true, est = _exact_finite_mdp_estimator("mean", horizon=3, m=4)
     rows = 400
     states = torch.arange(5).repeat_interleave(rows)
-    cands = est.horizon_candidates(mdp.one_hot(states))[0].double().reshape(4, 5, rows)
+    cands = all_candidates(est, mdp.one_hot(states))[0].double().reshape(4, 5, rows)
     mean, sem = cands.mean(-1), cands.std(-1) / rows**0.5
     # 5 standard errors + float32 slack: a false failure has probability < 1e-6 per entry
     assert ((mean - v_true).abs() <= 5 * sem + 1e-4).all(), (mean, v_true)
@@ -200,7 +210,7 @@ def test_shrinkage_weight_formula_and_limits():
     with pytest.raises(ValueError, match="needs M >= 2 samples along dim 0, got 1"):
         shrinkage_weight(torch.ones(1, 3))
     with pytest.raises(ValueError, match="differences must be finite"):
-        shrinkage_weight(torch.tensor([1.0, float("nan")]))
+        shrinkage_weight(torch.tensor([1.0, float("nan")]), validate=True)
 
 
 class _Shifted(GammaModelModule):
@@ -231,7 +241,7 @@ def test_shrinkage_combines_the_paired_rollout_differences():
     _, mean = sac_estimator("mean", horizon=2)
     _, shrink = sac_estimator("shrinkage", horizon=2)
     torch.manual_seed(3)
-    cands, var, _ = mean.horizon_candidates(obs)
+    cands, var, _ = all_candidates(mean, obs)
     torch.manual_seed(3)
     cands2, var2, combined, w = _expand(shrink, obs)
     torch.testing.assert_close(cands2, cands, rtol=0, atol=0)
@@ -249,14 +259,14 @@ def test_shrinkage_of_a_pure_noise_correction_is_td0():
     and shrinkage returns V̂_0 for most states — and V̂_0 exactly wherever β = 0."""
     mdp, _, est = _exact_finite_mdp_estimator("shrinkage", horizon=1, m=8)
     states = mdp.one_hot(torch.arange(5).repeat_interleave(200))
-    cands, _, combined = est.horizon_candidates(states)
+    cands, _, combined = all_candidates(est, states)
     dropped = combined == cands[0]
     assert dropped.float().mean() > 0.5  # an unbiased correction rarely stands out of its noise
     assert torch.equal(combined[dropped], cands[0][dropped])
 
 
 def test_shrinkage_needs_two_samples():
-    with pytest.raises(ValueError, match="'shrinkage' estimates variances from the M rollouts"):
+    with pytest.raises(ValueError, match="='shrinkage' estimates variances from the M rollouts"):
         sac_estimator("shrinkage", m=1)
 
 
@@ -289,7 +299,7 @@ def test_fixed_td0_weights_average_v_over_the_rollouts_next_actions():
         torch.manual_seed(4)
         ys.append(est.value_estimate(td.clone()))
         torch.manual_seed(4)
-        cands = est.horizon_candidates(td["next", "observation"])[0]
+        cands = all_candidates(est, td["next", "observation"])[0]
     torch.testing.assert_close(ys[0], ys[1], rtol=0, atol=0)
     torch.testing.assert_close(ys[1], td["next", "reward"] + 0.99 * cands[0].unsqueeze(-1))
     _, full = sac_estimator([0.0, 1.0], horizon=1, model=small_flow(1))
@@ -316,4 +326,4 @@ def test_fixed_weights_checked_again_when_the_horizon_changes():
     _, est = sac_estimator([0.5, 0.5], horizon=1)
     est.horizon = 2
     with pytest.raises(ValueError, match="horizon \\+ 1 = 3, got 2"):
-        est.horizon_candidates(transitions()["next", "observation"])
+        all_candidates(est, transitions()["next", "observation"])

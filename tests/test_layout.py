@@ -26,7 +26,17 @@ FLOORS = {
 }
 MAX_LINES = 500
 # what only the recipes, the benchmarks, the docs or the tests use: never needed to import us
-EXTRAS_ONLY = ("hydra", "omegaconf", "tqdm", "matplotlib", "wandb", "ray", "rliable", "pandas")
+EXTRAS_ONLY = (
+    "hydra",
+    "omegaconf",
+    "tqdm",
+    "matplotlib",
+    "wandb",
+    "ray",
+    "rliable",
+    "pandas",
+    "mujoco",
+)
 
 
 def _module(path: Path) -> str:

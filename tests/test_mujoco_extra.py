@@ -80,8 +80,8 @@ def test_without_mujoco_the_package_imports_and_a_mujoco_env_says_how_to_install
     assert set(lines) == set(MUJOCO_ENVS), proc.stdout
     for name, message in lines.items():
         assert message.startswith("DependencyNotInstalled "), (name, message)
-        assert "MuJoCo is not installed" in message and "pip install" in message, message
-        assert "gymnasium[mujoco]" in message, message
+        assert "is simulated by mujoco, which is not installed" in message, message
+        assert "pip install 'torchrl-gamma[mujoco]'" in message, message
 
 
 @pytest.mark.parametrize("name", MUJOCO_ENVS)
@@ -95,9 +95,9 @@ def test_the_recipe_names_the_extra_before_anything_is_built(name, monkeypatch):
         validate_config(cfg)
     gym_id = ENVIRONMENTS[name].gym_id
     assert str(raised.value) == (
-        f"env={name} ({gym_id}) is simulated by MuJoCo, which is not installed: "
-        "python -m pip install 'torchrl-gamma[mujoco]' (or an env without it: acrobot, "
-        "mountaincar, pendulum)"
+        f"env={name}: environment {name!r} ({gym_id}) is simulated by mujoco, which is not "
+        "installed: python -m pip install 'torchrl-gamma[mujoco]' (or an env without it: "
+        "acrobot, mountaincar, pendulum)"
     )
 
 

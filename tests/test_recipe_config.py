@@ -12,11 +12,11 @@ from hydra import compose, initialize_config_dir
 from torchrl_gamma._checks import (
     check_discounts,
     check_gamma,
-    check_model_gamma,
     check_nonneg_int,
     check_positive_int,
 )
 from torchrl_gamma.functional.horizon_weights import resolve_combiner
+from torchrl_gamma.objectives import DiscountSchedule
 from torchrl_gamma.recipes import config as recipe_config
 from torchrl_gamma.recipes.config import ConfigError, validate_config
 
@@ -52,7 +52,7 @@ CASES = {
     "burn-in outside [0, 1)": (
         ["gamma_model.burn_in_model_gamma=-0.5"],
         "gamma_model.burn_in_model_gamma",
-        (check_model_gamma, -0.5, "gamma_model.burn_in_model_gamma"),
+        (DiscountSchedule.check, -0.5, 0.8, 0, 0),
         "gamma_model.burn_in_model_gamma=0.8",
     ),
     "warm-up not an integer": (
@@ -170,14 +170,15 @@ def test_the_rollouts_check_is_given_the_configured_num_samples(monkeypatch):
     assert seen == {None: "mean", 3: "mean"}
 
 
-def test_the_recipes_own_rule_keeps_its_message():
-    """burn-in at most γ is the recipe's choice (DiscountSchedule takes any start): its own
-    message, with the fix."""
+def test_a_burn_in_above_the_model_discount_is_the_schedules_own_error():
+    """burn-in at most γ is DiscountSchedule's rule: its message, under the config key."""
     with pytest.raises(ConfigError) as raised:
         validate_config(compose_config(["gamma_model.burn_in_model_gamma=0.9"]))
+    with pytest.raises(ValueError) as library:
+        DiscountSchedule.check(0.9, 0.8, 0, 0)
     assert str(raised.value) == (
-        "gamma_model.burn_in_model_gamma (0.9) must be <= gmve.model_gamma (0.8); "
-        "set gamma_model.burn_in_model_gamma=0.8"
+        f"gamma_model.burn_in_model_gamma: {library.value} "
+        "(e.g. gamma_model.burn_in_model_gamma=0.8)"
     )
 
 

@@ -58,11 +58,8 @@ OVERRIDES = {
     ("gaussian", "gamma_model.burn_in_model_gamma"): (
         "a single-step model (γ = 0 for MVE) needs no burn-in at a shorter horizon"
     ),
-    # DiscountSchedule jumps to its end discount by default (ramp_steps=0); the recipe's
-    # trained γ-models ramp γ up from the burn-in's over 1,000 updates (the released code's)
-    ("flow", "gamma_model.ramp_steps"): "γ ramped over 1,000 updates after the burn-in",
-    ("flow_matching", "gamma_model.ramp_steps"): "γ ramped over 1,000 updates after the burn-in",
-    ("gan", "gamma_model.ramp_steps"): "γ ramped over 1,000 updates after the burn-in",
+    ("gaussian", "gamma_model.burn_in_steps"): "a single-step model needs no burn-in",
+    ("gaussian", "gamma_model.ramp_steps"): "a single-step model needs no burn-in",
 }
 
 # keys that set no class parameter with a default of its own: the recipe's switches and sizes
@@ -139,8 +136,14 @@ def _name(target) -> str:
 @functools.cache
 def _actor():
     env = make_env("pendulum", seed=0)
-    return make_sac(env, hidden_sizes=[8], alpha_init=1.0, loss_function="l2", gamma=0.99,
-                    device=torch.device("cpu"))[1]  # fmt: skip
+    return make_sac(
+        env,
+        hidden_sizes=[8],
+        alpha_init=1.0,
+        loss_function="l2",
+        gamma=0.99,
+        device=torch.device("cpu"),
+    )[1]
 
 
 def class_default(target, param: str, group: str, cfg):
@@ -223,8 +226,15 @@ def test_the_mapping_is_what_the_recipe_passes(group, monkeypatch):
     """Build the recipe's parts and run one update with every target recorded: each mapped
     key's value reaches its target's parameter (so :func:`targets` compares the right pairs)."""
     calls = {}
-    for cls in (GAMMA_MODEL_CLASSES[group], GammaModelLoss, GammaModelTrainer, DiscountSchedule,
-                GammaMVEEstimator, SACLoss, RewardModel):  # fmt: skip
+    for cls in (
+        GAMMA_MODEL_CLASSES[group],
+        GammaModelLoss,
+        GammaModelTrainer,
+        DiscountSchedule,
+        GammaMVEEstimator,
+        SACLoss,
+        RewardModel,
+    ):
         _spy(monkeypatch, cls, "__init__", calls, cls)
     original = FROM_SAC_LOSS.__func__
     signature = inspect.signature(original)
@@ -238,9 +248,14 @@ def test_the_mapping_is_what_the_recipe_passes(group, monkeypatch):
     monkeypatch.setattr(GammaMVEEstimator, "from_sac_loss", classmethod(from_sac_loss))
     for fn in (td0_weight_schedule, oracle_diagnostic):
         _spy(monkeypatch, recipe, fn.__name__, calls, fn)
-    small = ["network.hidden_sizes=[16,16]", "gamma_model.hidden_sizes=[16]",
-             "replay_buffer.batch_size=16", "gamma_model.batch_size=16",
-             "gmve.oracle_diagnostic_samples=2", "gmve.warmup_updates=0"]  # fmt: skip
+    small = [
+        "network.hidden_sizes=[16,16]",
+        "gamma_model.hidden_sizes=[16]",
+        "replay_buffer.batch_size=16",
+        "gamma_model.batch_size=16",
+        "gmve.oracle_diagnostic_samples=2",
+        "gmve.warmup_updates=0",
+    ]
     # every target in play: a learned reward model, the oracle's comparison, γ-MVE targets
     cfg = compose_group(group, [*small, "gmve.reward=learned", "gmve.oracle_diagnostic=true"])
     env = make_env("pendulum", seed=0)
@@ -274,3 +289,22 @@ def test_a_changed_yaml_value_or_class_default_fails_the_check(monkeypatch):
     found = differences(cfg, "flow")
     assert {"gamma_model.num_bins", "gmve.horizon"} <= set(found), found
     assert found["gamma_model.num_bins"] == (16, {"FlowGammaModel(num_bins=)": 8})
+
+
+def test_another_familys_option_is_left_to_its_family_and_a_missing_one_to_the_class():
+    """make_gamma_model passes a family only its own options (an override shared by runs of
+    every family sets the others'); an option not given takes the class's default."""
+    built = make_gamma_model("gaussian", 3, 1, num_layers=2, num_bins=4, hidden_sizes=[8])
+    assert type(built).__name__ == "GaussianGammaModel"
+    with pytest.raises(TypeError, match="bogus"):
+        make_gamma_model("gaussian", 3, 1, bogus=1)
+    calls = {}
+    with pytest.MonkeyPatch.context() as patch:
+        _spy(patch, FlowGammaModel, "__init__", calls, FlowGammaModel)
+        make_gamma_model("flow", 3, 1)
+    assert set(calls[FlowGammaModel][0]) == {
+        "self",
+        "observation_dim",
+        "action_dim",
+        "validate_args",
+    }

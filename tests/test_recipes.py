@@ -263,7 +263,10 @@ def test_resume_without_checkpoint_raises(tmp_path):
             ["collector.init_random_frames=300"],
             r"init_random_frames \(300\) must be >= 0 and below",
         ),
-        (["gamma_model.burn_in_model_gamma=0.9"], r"burn_in_model_gamma \(0.9\) must be <= gmve.model_gamma"),
+        (
+            ["gamma_model.burn_in_model_gamma=0.9"],
+            r"burn_in_model_gamma \(0.9\) must be <= gmve.model_gamma",
+        ),
         (["gmve.reward_convention=arrival"], r"analytic rewards are departure-convention"),
         (["collector.num_workers=3"], r"must be a multiple of collector.num_workers"),
         (["value_target=mc"], r"value_target must be 'gmve' or 'td0'"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -36,8 +37,18 @@ class EnvironmentSpec:
     angle_pairs: tuple = ()  # (i_cos, i_sin) observation entries encoding an angle
     # observation [..., obs_dim] (numpy) -> simulator state, for set_state / Monte Carlo
     state_from_observation: Callable | None = None
+    requires: str | None = None  # the simulator package an extra installs (e.g. mujoco)
+
+    def check_installed(self) -> None:
+        """Raise a clear error when the simulator this env needs is not installed."""
+        if self.requires is not None and importlib.util.find_spec(self.requires) is None:
+            raise gym.error.DependencyNotInstalled(
+                f"environment {self.name!r} ({self.gym_id}) is simulated by {self.requires}, "
+                f"which is not installed: python -m pip install 'torchrl-gamma[{self.requires}]'"
+            )
 
     def make_gym(self, **kwargs) -> gym.Env:
+        self.check_installed()
         env = gym.make(self.gym_id, **kwargs)
         return DepartureShapedReward(env, self.shaping) if self.shaping is not None else env
 
@@ -100,11 +111,13 @@ ENVIRONMENTS: dict[str, EnvironmentSpec] = {
             "MuJoCo 2-link arm, 10-D obs; reward paid on the state arrived at: learned reward",
             angle_pairs=((0, 2), (1, 3)),
             state_from_observation=_reacher_state,
+            requires="mujoco",
         ),
         EnvironmentSpec(
             "halfcheetah",
             "HalfCheetah-v5",
             "MuJoCo, 17-D obs, 6-D action; reward uses x-displacement: learned reward",
+            requires="mujoco",
         ),
     ]
 }

@@ -396,7 +396,7 @@ def resolve_combiner(
         >>> resolve_combiner(combine_shrinkage, num_samples=1)
         Traceback (most recent call last):
         ...
-        ValueError: horizon_weighting=combine_shrinkage estimates variances from the M rollouts, so it needs num_samples >= 2, got 1
+        ValueError: horizon_weighting=combine_shrinkage estimates variances from the M rollouts, so it needs num_samples >= 2, got 1 (a weighting of one rollout: 'last', the paper's, or 'mean')
     """
     weighting = check_horizon_weighting(weighting, horizon)
     if isinstance(weighting, str):
@@ -407,10 +407,15 @@ def resolve_combiner(
         combiner = weighting
     need = getattr(combiner, "min_samples", 1)
     if num_samples is not None and num_samples < need:
-        name = weighting if isinstance(weighting, str) else getattr(combiner, "__name__", combiner)
+        name = (
+            repr(weighting)
+            if isinstance(weighting, str)
+            else getattr(combiner, "__name__", combiner)
+        )
         raise ValueError(
             f"horizon_weighting={name} estimates variances from the M rollouts, so it needs "
-            f"num_samples >= {need}, got {num_samples}"
+            f"num_samples >= {need}, got {num_samples} (a weighting of one rollout: 'last', "
+            "the paper's, or 'mean')"
         )
     return combiner
 

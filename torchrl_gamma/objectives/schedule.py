@@ -26,7 +26,7 @@ class DiscountSchedule:
             ``model_gamma`` attribute).
         start: γ_0, used during burn-in.
         end: γ_1, the final discount.
-        burn_in_steps: k_b, updates at γ_0.
+        burn_in_steps: k_b, updates at γ_0 (the released code's 1,000 by default).
         ramp_steps: k_r, updates of linear increase (0: jump).
 
     Example:
@@ -41,15 +41,38 @@ class DiscountSchedule:
     """
 
     def __init__(
-        self, loss, *, start: float = 0.5, end: float, burn_in_steps: int, ramp_steps: int = 0
+        self,
+        loss,
+        *,
+        start: float = 0.5,
+        end: float,
+        burn_in_steps: int = 1000,
+        ramp_steps: int = 1000,
     ) -> None:
         self.loss = loss
-        self.start = check_model_gamma(start, "start")
-        self.end = check_model_gamma(end, "end")
-        self.burn_in_steps = check_nonneg_int(burn_in_steps, "burn_in_steps")
-        self.ramp_steps = check_nonneg_int(ramp_steps, "ramp_steps")
+        self.start, self.end, self.burn_in_steps, self.ramp_steps = self.check(
+            start, end, burn_in_steps, ramp_steps
+        )
         self.step_count = 0
         loss.model_gamma = self.value(0)
+
+    @staticmethod
+    def check(start, end, burn_in_steps, ramp_steps) -> tuple[float, float, int, int]:
+        """The schedule's settings, checked (``0 <= start <= end < 1``, whole step counts
+        ``>= 0``) and returned as ``(start, end, burn_in_steps, ramp_steps)``.
+
+        Example:
+            >>> DiscountSchedule.check(0.5, 0.9, 10, 0)
+            (0.5, 0.9, 10, 0)
+        """
+        start_g, end_g = check_model_gamma(start, "start"), check_model_gamma(end, "end")
+        if start_g > end_g:
+            raise ValueError(
+                f"start (the burn-in discount γ_0={start!r}) must be <= end (γ_1={end!r}): "
+                "the schedule trains at a shorter horizon first, then raises γ"
+            )
+        steps = check_nonneg_int(burn_in_steps, "burn_in_steps")
+        return start_g, end_g, steps, check_nonneg_int(ramp_steps, "ramp_steps")
 
     def value(self, step: int) -> float:
         """γ after ``step`` updates."""

@@ -3,6 +3,7 @@ is the one place that reads the configuration to assemble them."""
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field
 
 import torch
@@ -125,12 +126,17 @@ GAMMA_MODEL_KEYS = (
 def make_gamma_model(kind: str, obs_dim: int, act_dim: int, **options) -> GammaModelModule:
     """A γ-model of family ``kind`` (``flow``, ``flow_matching``, ``gan`` or ``gaussian``:
     :data:`GAMMA_MODEL_CLASSES`) with the family's constructor ``options`` (e.g. ``num_layers``
-    for a flow); an option not given takes the class's default."""
+    for a flow); an option not given takes the class's default. Options of
+    :data:`GAMMA_MODEL_KEYS` that this family does not take are ignored (an override such as
+    ``++gamma_model.num_layers=2`` may be shared by runs of every family)."""
     if kind not in GAMMA_MODEL_CLASSES:
         raise ValueError(f"unknown γ-model family {kind!r}: flow, flow_matching, gan or gaussian")
+    cls = GAMMA_MODEL_CLASSES[kind]
+    taken = inspect.signature(cls).parameters
+    options = {k: v for k, v in options.items() if k in taken or k not in GAMMA_MODEL_KEYS}
     if "hidden_sizes" in options:
         options["hidden_sizes"] = tuple(options["hidden_sizes"])
-    return GAMMA_MODEL_CLASSES[kind](obs_dim, act_dim, validate_args=False, **options)
+    return cls(obs_dim, act_dim, validate_args=False, **options)
 
 
 def make_gamma_trainer(

@@ -8,7 +8,6 @@ a ``types.SimpleNamespace``), so that it needs no hydra itself. Fields and their
 
 from __future__ import annotations
 
-import importlib.util
 import random
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -20,13 +19,13 @@ import torch
 from torchrl_gamma._checks import (
     check_discounts,
     check_gamma,
-    check_model_gamma,
     check_nonneg_int,
     check_positive_int,
 )
 from torchrl_gamma.envs import ENVIRONMENTS
 from torchrl_gamma.functional.gmve import CONVENTIONS
 from torchrl_gamma.functional.horizon_weights import resolve_combiner
+from torchrl_gamma.objectives.schedule import DiscountSchedule
 from torchrl_gamma.validation import DYNAMICS
 
 __all__ = [
@@ -77,12 +76,6 @@ def _setting(key: str, fix: str) -> Iterator[None]:
         raise ConfigError(f"{message} (e.g. {fix})") from None
 
 
-def _needs_mujoco(env_name: str) -> bool:
-    """Whether Gymnasium simulates ``env_name`` with MuJoCo (its registered entry point)."""
-    entry_point = gym.spec(ENVIRONMENTS[env_name].gym_id).entry_point
-    return isinstance(entry_point, str) and entry_point.startswith("gymnasium.envs.mujoco")
-
-
 def horizon_weighting(weighting):
     """``gmve.horizon_weighting`` as the estimator takes it: a name, or a plain list of numbers
     (the command line's ``[w0,w1]`` arrives as a config list).
@@ -106,13 +99,11 @@ def validate_config(cfg) -> None:
         raise ConfigError(
             f"unknown env {cfg.env.name!r}; available: {sorted(ENVIRONMENTS)} (e.g. env=pendulum)"
         )
-    if _needs_mujoco(cfg.env.name) and importlib.util.find_spec("mujoco") is None:
-        others = ", ".join(sorted(name for name in ENVIRONMENTS if not _needs_mujoco(name)))
-        raise ConfigError(
-            f"env={cfg.env.name} ({ENVIRONMENTS[cfg.env.name].gym_id}) is simulated by MuJoCo, "
-            "which is not installed: python -m pip install 'torchrl-gamma[mujoco]' (or an env "
-            f"without it: {others})"
-        )
+    try:
+        ENVIRONMENTS[cfg.env.name].check_installed()
+    except gym.error.DependencyNotInstalled as err:
+        others = ", ".join(sorted(n for n, spec in ENVIRONMENTS.items() if spec.requires is None))
+        raise ConfigError(f"env={cfg.env.name}: {err} (or an env without it: {others})") from None
     if cfg.value_target not in ("gmve", "td0"):
         raise ConfigError(f"value_target must be 'gmve' or 'td0', got {cfg.value_target!r}")
     if cfg.device not in ("auto", "cpu", "cuda"):
@@ -187,13 +178,8 @@ def _check_gmve(cfg) -> None:
     with _setting("gmve.model_gamma, optim.gamma", "gmve.model_gamma=0.8 optim.gamma=0.99"):
         g, _ = check_discounts(gv.model_gamma, cfg.optim.gamma)
     fix = f"gamma_model.burn_in_model_gamma={g}"
-    with _setting("gamma_model.burn_in_model_gamma", fix):
-        burn_in = check_model_gamma(gm.burn_in_model_gamma, "gamma_model.burn_in_model_gamma")
-    if burn_in > g:  # the recipe's rule: burn in at a shorter horizon, then ramp up to γ
-        raise ConfigError(
-            f"gamma_model.burn_in_model_gamma ({burn_in}) must be <= gmve.model_gamma ({g}); "
-            f"set {fix}"
-        )
+    with _setting("gamma_model.burn_in_model_gamma", fix):  # the schedule's own rule
+        DiscountSchedule.check(gm.burn_in_model_gamma, g, 0, 0)
     if gv.reward not in ("analytic", "learned"):
         raise ConfigError(f"gmve.reward must be analytic or learned, got {gv.reward!r}")
     if gv.reward == "analytic" and ENVIRONMENTS[cfg.env.name].analytic_reward is None:

@@ -7,7 +7,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torch.nn import functional as F
 
-from torchrl_gamma._checks import check_discounts, check_model_gamma, check_positive_int
+from torchrl_gamma._checks import check_gamma, check_model_gamma, check_positive_int
 from torchrl_gamma.modules.base import GammaModelModule
 
 __all__ = ["ExactGammaModel", "FiniteMDP"]
@@ -157,7 +157,7 @@ class FiniteMDP:
     def values(self, gamma: float, convention: str = "departure") -> torch.Tensor:
         """Exact ``V^π(γ̃)`` ``[S]`` at the value discount ``gamma`` under the given reward
         convention."""
-        check_discounts(0.0, gamma)
+        check_gamma(gamma)
         if convention == "departure":
             return self._resolvent(gamma) @ self.policy_rewards
         if convention == "arrival":
