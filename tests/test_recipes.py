@@ -265,7 +265,7 @@ def test_resume_without_checkpoint_raises(tmp_path):
         ),
         (
             ["gamma_model.burn_in_model_gamma=0.9"],
-            r"burn_in_model_gamma \(0.9\) must be <= gmve.model_gamma",
+            r"burn_in_model_gamma: start \(the burn-in discount γ_0=0.9\) must be <= end",
         ),
         (["gmve.reward_convention=arrival"], r"analytic rewards are departure-convention"),
         (["collector.num_workers=3"], r"must be a multiple of collector.num_workers"),
@@ -279,11 +279,11 @@ def test_resume_without_checkpoint_raises(tmp_path):
         (["gmve.horizon_weighting=[1.0]"], r"horizon \+ 1 = 2, got 1"),
         (
             ["gmve.horizon_weighting=inverse_variance", "gmve.num_samples=1"],
-            r"needs num_samples >= 2, got 1 \(e.g. gmve.num_samples=4\)",
+            r"needs num_samples >= 2, got 1 .*\(e.g. gmve.num_samples=4\)",
         ),
         (
             ["gmve.horizon_weighting=shrinkage", "gmve.num_samples=1"],
-            r"horizon_weighting=shrinkage estimates variances .* >= 2, got 1",
+            r"horizon_weighting='shrinkage' estimates variances .* >= 2, got 1",
         ),
         (["optim.loss_function=huber"], r"optim.loss_function must be one of \['l2', "),
         (

@@ -46,7 +46,7 @@ class GammaModelLoss(LossModule):
     μ_θ onto log μ_target at samples of a mixture whose weight uses ``sample_gamma``), ``"gan"``
     / ``"lsgan"`` (a conditional discriminator, :class:`~torchrl_gamma.GANGammaModel`),
     ``"td_cfm"``, ``"td_cfm_c"``, ``"td2_cfm"`` (temporal-difference flow matching,
-    :class:`~torchrl_gamma.FlowMatchingGammaModel`). The guide's "Training a γ-model" section
+    :class:`~torchrl_gamma.FlowMatchingGammaModel`). The guide's "Training a gamma-model" section
     has each objective's formula, the outputs and the keys.
 
     Terminated transitions are absorbing (w = 0); truncated ones bootstrap. a' is drawn from

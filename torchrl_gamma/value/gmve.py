@@ -69,8 +69,8 @@ class GammaMVEEstimator(GammaExpansionMixin, TD0Estimator):
     ``r_π = r - α_ent log π`` (SAC's entropy bonus when ``entropy_coef`` is non-zero), α_n and
     :math:`w_h^{\text{tail}}` the rollout and terminal weights (Theorem 1, Lemma 1). A
     *combiner* (``horizon_weighting``) gives the weights :math:`w_h`. ``horizon=0`` or
-    ``td0_weight=1`` is exactly TorchRL's TD(0) target. The guide's "γ-MVE targets in SACLoss"
-    section has the combiners, the reward conventions, diagnostics and keys.
+    ``td0_weight=1`` is exactly TorchRL's TD(0) target. The guide's "Gamma-MVE targets in
+    SACLoss" section has the combiners, the reward conventions, diagnostics and keys.
 
     Shapes: a transition batch ``[*B]`` with ``observation [*B, D]``, ``("next", ...)``
     entries and ``reward``/``done``/``terminated`` ``[*B, 1]``; :meth:`value_estimate` returns
