@@ -69,7 +69,7 @@ def bench_dim(dim, act_dim, batch, layers, bins, hidden, use_compile, kw):
     obs, act = torch.randn(batch, dim), torch.randn(batch, act_dim)
     x = torch.randn(batch, dim) * 2
     ctx = torch.cat([obs, act], -1)
-    ours = FlowGammaModel(  # absolute targets, as nflows' (delta=False, the former default)
+    ours = FlowGammaModel(  # absolute targets (delta=False), as nflows'
         dim,
         act_dim,
         num_layers=layers,

@@ -31,7 +31,7 @@ def main(argv=None):
     torch.manual_seed(0)
     obs_dim, act_dim = args.obs_dim, 1
     hidden = (16,) if args.smoke else (256, 256)
-    # the flow's former class defaults (the paper's: 6 couplings, 3x256, absolute targets)
+    # the paper's flow: 6 couplings, 3x256, absolute targets
     paper_flow = dict(num_layers=6, hidden_sizes=(256, 256, 256), delta=False)
     flow_kw = dict(num_layers=2, hidden_sizes=(16,)) if args.smoke else paper_flow
     batch = 32 if args.smoke else 256

@@ -25,7 +25,7 @@ def gamma_step_fn(loss, td):
 
 
 def bench(obs_dim, act_dim, smoke):
-    # the former class defaults (the paper's flow: 6 couplings, 3x256; absolute targets)
+    # the paper's flow: 6 couplings, 3x256, absolute targets
     paper_flow = dict(num_layers=6, hidden_sizes=(256, 256, 256), delta=False)
     flow_kw = dict(num_layers=2, hidden_sizes=(16,)) if smoke else paper_flow
     gan_kw = dict(hidden_sizes=(16,)) if smoke else dict(delta=False)

@@ -395,7 +395,14 @@ class GammaMVEEstimator(GammaExpansionMixin, TD0Estimator):
 
         if h == 0 or w == 1:
             return GammaMVETarget(td0(), w, None)
-        next_obs = tensordict.get(("next", self.tensor_keys.observation))
+        next_key = ("next", self.tensor_keys.observation)
+        next_obs = tensordict.get(next_key, None)
+        if next_obs is None:
+            raise KeyError(
+                f"GammaMVEEstimator expands the next state {next_key!r}, which the input does "
+                f"not have (its keys: {sorted(map(str, tensordict.keys(True, True)))}); add it "
+                "or set_keys(observation=...) to the key it has under 'next'"
+            )
         with torch.set_grad_enabled(self.differentiable):
             expansion = self.expand(
                 next_obs,
