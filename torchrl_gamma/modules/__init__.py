@@ -1,5 +1,6 @@
 """TensorDict modules: γ-model generators and rollouts."""
 
+from torchrl_gamma.modules.actor_dist import reused_distribution
 from torchrl_gamma.modules.base import GammaModelModule
 from torchrl_gamma.modules.clamp import ClampedGammaModel
 from torchrl_gamma.modules.flow import FlowGammaModel, MaskFreeRQSplineCoupling
@@ -30,4 +31,5 @@ __all__ = [
     "NormalizedGammaModel",
     "StateParameterization",
     "gamma_rollout",
+    "reused_distribution",
 ]

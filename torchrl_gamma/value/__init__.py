@@ -1,5 +1,6 @@
 """Value estimators built on γ-models."""
 
+from torchrl_gamma.value.expansion import expansion_candidates
 from torchrl_gamma.value.gamma_value import GammaModelValue
 from torchrl_gamma.value.gmve import GammaMVEEstimator, GammaMVEExpansion, GammaMVETarget
 from torchrl_gamma.value.sac import SACPolicy, SACSoftValue, sac_alpha
@@ -9,6 +10,7 @@ __all__ = [
     "GammaMVEEstimator",
     "GammaMVEExpansion",
     "GammaMVETarget",
+    "expansion_candidates",
     "SACPolicy",
     "SACSoftValue",
     "sac_alpha",

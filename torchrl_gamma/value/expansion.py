@@ -81,6 +81,18 @@ def expansion_candidates(
     Returns:
         ``[H + 1 - first, 1 + K', M, *B, *C]``: row 0 of the second dim is V's own value,
         rows 1.. its members'.
+
+    Example:
+        >>> zeros = lambda *shape: torch.zeros(*shape, 1)
+        >>> start = TensorDict(observation=zeros(3, 2), action=zeros(3, 2), batch_size=[3, 2])
+        >>> rollout = TensorDict(observation=zeros(3, 2, 1), action=zeros(3, 2, 1),
+        ...                      batch_size=[3, 2, 1])  # M = 3, B = 2, H = 1
+        >>> out = expansion_candidates(
+        ...     start, rollout, reward=lambda td: torch.ones(td.batch_size),  # r = 1 everywhere
+        ...     value=lambda td: (torch.full(td.batch_size, 10.0), None),  # V = 1 / (1 - 0.9)
+        ...     model_gamma=0.5, gamma=0.9, convention="departure", first=0)
+        >>> out.shape, out[:, 0, 0, 0]  # V̂_0 and V̂_1 = 1 + 9 (0.2 · 1) + 0.8 (10 - 1) = 10
+        (torch.Size([2, 1, 3, 2]), tensor([10., 10.]))
     """
     horizon = 0 if rollout is None else rollout.batch_size[-1]
     # the M and B dims: the step dim of the outputs comes after them
