@@ -54,7 +54,7 @@ class DiscountSchedule:
             start, end, burn_in_steps, ramp_steps
         )
         self.step_count = 0
-        loss.model_gamma = self.value(0)
+        self._set(self.value(0))
 
     @staticmethod
     def check(start, end, burn_in_steps, ramp_steps) -> tuple[float, float, int, int]:
@@ -84,15 +84,21 @@ class DiscountSchedule:
         return self.start + (self.end - self.start) * k / self.ramp_steps
 
     def step(self) -> float:
-        """Set ``loss.model_gamma`` for the next update and return it."""
+        """Set ``loss.model_gamma`` for the next update and return it (written only when it
+        changes: a write is a host-to-device copy on an accelerator)."""
         model_gamma = self.value(self.step_count)
-        self.loss.model_gamma = model_gamma
+        if model_gamma != self._written:
+            self._set(model_gamma)
         self.step_count += 1
         return model_gamma
+
+    def _set(self, model_gamma: float) -> None:
+        self.loss.model_gamma = model_gamma
+        self._written = model_gamma
 
     def state_dict(self) -> dict:
         return {"step_count": self.step_count}
 
     def load_state_dict(self, state: dict) -> None:
         self.step_count = int(state["step_count"])
-        self.loss.model_gamma = self.value(max(self.step_count - 1, 0))
+        self._set(self.value(max(self.step_count - 1, 0)))
