@@ -434,7 +434,6 @@ def test_default_keys_and_set_keys(mdp, rewards):
         ),
         ({"gamma": 1.0, "horizon": 1}, r"gamma \(the value discount γ̃\) must be < 1, got 1.0"),
         ({"gamma": 0.9}, r"horizon=0 does not draw: pass horizon >= 1"),
-        ({"gamma": 0.9, "horizon": 2}, r"w_H = 0.25 on the tail: pass value_network"),
         ({"horizon": -1}, r"horizon must be >= 0, got -1"),
         ({"horizon": 1.0}, r"horizon must be an integer, got 1.0; pass int\(horizon\)"),
         ({"num_samples": 0}, r"num_samples must be >= 1, got 0"),

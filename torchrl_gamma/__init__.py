@@ -9,6 +9,7 @@ from torchrl_gamma.functional import negative_binomial_pmf, rollout_weights, ter
 from torchrl_gamma.modules import (
     AnalyticReward,
     ClampedGammaModel,
+    ComposedGammaModel,
     FlowGammaModel,
     FlowMatchingGammaModel,
     GammaModelModule,
@@ -33,6 +34,7 @@ __version__ = "0.1.0.dev0"
 
 __all__ = [
     "ClampedGammaModel",
+    "ComposedGammaModel",
     "AnalyticReward",
     "PendulumReward",
     "RewardModel",

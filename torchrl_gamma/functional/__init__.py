@@ -26,6 +26,8 @@ from torchrl_gamma.functional.horizon_weights import (
     shrinkage_weight,
 )
 from torchrl_gamma.functional.rollout_weights import (
+    composition_weights,
+    horizon_for_tail,
     negative_binomial_pmf,
     rollout_weights,
     terminal_weight,
@@ -64,6 +66,8 @@ __all__ = [
     "gaussian_log_prob",
     "negative_binomial_pmf",
     "rollout_weights",
+    "composition_weights",
+    "horizon_for_tail",
     "sample_bootstrapped",
     "td0_weight_schedule",
     "terminal_weight",

@@ -7,11 +7,19 @@ elapsed time is negative-binomial ``NB(n, 1-γ)``. Mixing the ``n``-th step dist
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from torchrl_gamma._checks import check_discounts, check_model_gamma, check_nonneg_int
 
-__all__ = ["negative_binomial_pmf", "rollout_weights", "terminal_weight"]
+__all__ = [
+    "composition_weights",
+    "horizon_for_tail",
+    "negative_binomial_pmf",
+    "rollout_weights",
+    "terminal_weight",
+]
 
 
 def _ratio(model_gamma: float, gamma: float) -> float:
@@ -92,6 +100,64 @@ def terminal_weight(
     h = check_nonneg_int(horizon, "horizon")
     ratio = torch.tensor(_ratio(g, gt), dtype=torch.float64)
     return ratio.pow(h).to(dtype)
+
+
+def composition_weights(
+    model_gamma: float, gamma: float, horizon: int, *, dtype: torch.dtype = torch.float64
+) -> torch.Tensor:
+    r"""Theorem 1's weights truncated at H, the tail carried by the last step.
+
+    .. math::
+
+        \beta_n = \alpha_n \ (n < H), \qquad \beta_H = \alpha_H + w_H,
+        \qquad \sum_{n=1}^H \beta_n = 1,
+
+    so :math:`\sum_n \beta_n \mu_n` is a law: μ(·|s, a; γ̃) with the mass of the steps beyond
+    H, w_H, moved onto step H (the step nearest to them). It differs from μ(·|s, a; γ̃) by at
+    most w_H in total variation, so the expectation of a function with values in an interval
+    of width R moves by at most w_H · R (:func:`horizon_for_tail` picks H for a given w_H).
+
+    Args:
+        model_gamma: the γ-model's discount γ, in [0, 1).
+        gamma: the target discount γ̃, in [γ, 1).
+        horizon: number of rollout steps H >= 1.
+        dtype: floating dtype of the result.
+
+    Returns:
+        Tensor of shape ``[horizon]``: β_1, …, β_H.
+
+    Example:
+        >>> composition_weights(0.5, 0.75, 3)  # α = (0.5, 0.25, 0.125), w_3 = 0.125
+        tensor([0.5000, 0.2500, 0.2500], dtype=torch.float64)
+    """
+    h = check_nonneg_int(horizon, "horizon")
+    if h < 1:
+        raise ValueError("composition needs horizon >= 1 (the steps that carry the weight)")
+    weights = rollout_weights(model_gamma, gamma, h)
+    weights[-1] += terminal_weight(model_gamma, gamma, h)
+    return weights.to(dtype)
+
+
+def horizon_for_tail(model_gamma: float, gamma: float, tail_weight: float) -> int:
+    r"""The smallest H >= 1 whose terminal weight :math:`w_H = ((\tilde\gamma-\gamma) /
+    (1-\gamma))^H` is at most ``tail_weight``.
+
+    Example:
+        >>> horizon_for_tail(0.95, 0.99, 0.01)  # 0.8^21 = 0.0092
+        21
+        >>> horizon_for_tail(0.9, 0.9, 0.01)  # γ̃ = γ: one step carries everything
+        1
+    """
+    g, gt = check_discounts(model_gamma, gamma)
+    if isinstance(tail_weight, bool) or not 0 < float(tail_weight) < 1:
+        raise ValueError(f"tail_weight must lie in (0, 1), got {tail_weight!r}")
+    ratio = _ratio(g, gt)
+    if ratio == 0:
+        return 1
+    h = max(1, math.ceil(math.log(tail_weight) / math.log(ratio) - 1e-12))
+    while ratio**h > tail_weight:  # guard the float rounding of the logarithms
+        h += 1
+    return h
 
 
 def negative_binomial_pmf(

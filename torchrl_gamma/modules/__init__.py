@@ -3,6 +3,7 @@
 from torchrl_gamma.modules.actor_dist import reused_distribution
 from torchrl_gamma.modules.base import GammaModelModule
 from torchrl_gamma.modules.clamp import ClampedGammaModel
+from torchrl_gamma.modules.composed import ComposedGammaModel
 from torchrl_gamma.modules.flow import FlowGammaModel, MaskFreeRQSplineCoupling
 from torchrl_gamma.modules.flow_matching import FlowMatchingGammaModel
 from torchrl_gamma.modules.gan import GANGammaModel
@@ -18,6 +19,7 @@ from torchrl_gamma.modules.rollout import gamma_rollout
 
 __all__ = [
     "ClampedGammaModel",
+    "ComposedGammaModel",
     "AnalyticReward",
     "PendulumReward",
     "RewardModel",

@@ -164,7 +164,10 @@ class GammaExpansionMixin:
             return float(buffer)
         seen = self.__dict__.get("_gamma_seen")  # (the buffer, its version, its value)
         if seen is None or seen[0] is not buffer or seen[1] != buffer._version:
-            seen = (buffer, buffer._version, float(buffer))
+            value = float(buffer)
+            if abs(value - self.model_gamma) < 1e-6:  # γ̃ = γ, up to the buffer's rounding
+                value = max(value, self.model_gamma)
+            seen = (buffer, buffer._version, value)
             self.__dict__["_gamma_seen"] = seen
         return seen[2]
 

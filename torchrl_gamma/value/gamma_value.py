@@ -61,8 +61,13 @@ class GammaModelValue(TensorDictModuleBase):
         model_gamma: the γ-model's discount γ ∈ [0, 1).
         gamma: the value discount γ̃ ∈ [γ, 1); ``None`` (default) means γ.
         horizon: rollout steps H, >= 1 when γ̃ > γ (ignored at γ̃ = γ).
-        value_network: V at γ̃ under ``reward_convention``, writing ``state_value [*, K]``;
-            needed when γ̃ > γ.
+        value_network: V at γ̃ under ``reward_convention``, writing ``state_value [*, K]``,
+            for the weight w_H beyond step H when γ̃ > γ. Without one (``None``), that weight
+            is carried by the rollout's last step
+            (:func:`~torchrl_gamma.functional.composition_weights`): a value from the γ-model
+            alone, off by at most
+            :math:`\frac{\tilde\gamma}{1-\tilde\gamma} w_H (r_{\max} - r_{\min})` (departure;
+            :math:`\frac{1}{1-\tilde\gamma}` for arrival), ``tail_weight`` = w_H.
         num_samples: rollouts M per (s, a).
         reward_convention: ``"departure"`` (default) or ``"arrival"``.
 
@@ -132,14 +137,8 @@ class GammaModelValue(TensorDictModuleBase):
             raise ValueError(
                 f"gamma={gamma!r} > model_gamma={model_gamma!r} re-weights a "
                 "γ-model rollout (Theorem 1), which horizon=0 does not draw: pass horizon >= 1 "
-                "(and a value_network for the tail), or gamma=None for γ̃ = γ"
-            )
-        if gt > g and value_network is None:
-            w_h = float(terminal_weight(g, gt, horizon))
-            raise ValueError(
-                f"gamma={gamma!r} > model_gamma={model_gamma!r} with "
-                f"horizon={horizon} leaves the weight w_H = {w_h:.3g} on the tail: pass "
-                "value_network, a state value at gamma writing one column per reward"
+                "(horizon_for_tail(model_gamma, gamma, 0.01) gives one whose tail weight is at "
+                "most 1 %), or gamma=None for γ̃ = γ"
             )
         if value_network is not None:
             _check_module(value_network, "value_network")
@@ -148,6 +147,9 @@ class GammaModelValue(TensorDictModuleBase):
                 f"reward_convention must be one of {CONVENTIONS}, got {reward_convention!r}"
             )
         self.model_gamma, self.gamma, self.horizon = g, gt, horizon
+        # γ̃ > γ without a value network: the rollout's last step carries the tail weight
+        self.composed = gt > g and value_network is None
+        self.tail_weight = float(terminal_weight(g, gt, horizon)) if gt > g else 0.0
         self.num_samples = check_positive_int(num_samples, "num_samples")
         self.reward_convention = reward_convention
         self.__dict__["gamma_model"] = gamma_model
@@ -227,11 +229,14 @@ class GammaModelValue(TensorDictModuleBase):
             out = self._columns(self.value_network, td, keys.value, "value_network", columns["k"])
             return out, None
 
+        def tail_on_last_step(td):  # the mass beyond H on step H: V = r / (1 - γ̃) there
+            return reward(td) / (1 - self.gamma), None
+
         per_sample = expansion_candidates(
             start,
             rollout,
             reward=reward,
-            value=value if reweight else None,
+            value=None if not reweight else (tail_on_last_step if self.composed else value),
             model_gamma=self.model_gamma,
             gamma=self.gamma,
             convention=self.reward_convention,

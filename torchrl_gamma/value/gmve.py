@@ -189,6 +189,8 @@ class GammaMVEEstimator(GammaExpansionMixin, TD0Estimator):
         # fixed weights: H + 1 of them; any combiner: the rollouts M it declares it needs
         resolve_combiner(self.horizon_weighting, self.horizon, self.num_samples)
         self.__dict__["_dists"] = {}  # the actor's reused distributions (no host sync)
+        # γ̃ as given (the buffer holds it rounded to its dtype), until the buffer changes
+        self.__dict__["_gamma_seen"] = (self.gamma, self.gamma._version, gamma)
         self.__dict__["_records"] = None
         self.__dict__["gamma_model"] = gamma_model
         self.__dict__["actor_network"] = actor_network
