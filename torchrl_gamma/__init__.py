@@ -28,7 +28,13 @@ from torchrl_gamma.objectives import (
     GammaModelTrainer,
     LazyTD0SACLoss,
 )
-from torchrl_gamma.value import GammaModelValue, GammaMVEEstimator, SACPolicy, SACSoftValue
+from torchrl_gamma.value import (
+    GammaModelValue,
+    GammaMVEEstimator,
+    GPIPolicy,
+    SACPolicy,
+    SACSoftValue,
+)
 
 __version__ = "0.1.0.dev0"
 
@@ -40,6 +46,7 @@ __all__ = [
     "RewardModel",
     "RewardModelLoss",
     "GammaModelValue",
+    "GPIPolicy",
     "GammaMVEEstimator",
     "SACPolicy",
     "SACSoftValue",

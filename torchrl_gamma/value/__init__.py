@@ -3,10 +3,12 @@
 from torchrl_gamma.value.expansion import expansion_candidates
 from torchrl_gamma.value.gamma_value import GammaModelValue
 from torchrl_gamma.value.gmve import GammaMVEEstimator, GammaMVEExpansion, GammaMVETarget
+from torchrl_gamma.value.gpi import GPIPolicy
 from torchrl_gamma.value.sac import SACPolicy, SACSoftValue, sac_alpha
 
 __all__ = [
     "GammaModelValue",
+    "GPIPolicy",
     "GammaMVEEstimator",
     "GammaMVEExpansion",
     "GammaMVETarget",
