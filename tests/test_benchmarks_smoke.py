@@ -31,6 +31,7 @@ def check_meta(out, module, protocol, **config):
         ("losses", "x SAC time"),
         ("gmve", "x TD(0)"),
         ("flow_matching", "midpoint err"),
+        ("gpi", "x SAC actor"),
     ],
 )
 def test_benchmark_smoke(module, expect, capsys):

@@ -1,0 +1,88 @@
+"""Cost of one GPI action over N policies, as a ratio to one SAC actor step, side by side.
+
+A batch of 8 Pendulum-sized states (as 8 environments stepped together), one CPU thread:
+``GPIPolicy`` over N (SAC actor, γ-model) pairs scores C sampled actions and the mode of each
+policy by every policy's γ-model value (M rollouts per candidate), against the SAC actor's own
+sampled action on the same states. γ-models: the spline flow and the flow-matching model at
+their class defaults (the recipe's), untrained (the cost does not depend on the weights).
+
+    python -m benchmarks.speed.gpi           # N = 1, 2, 4; M = 4, 16; C = 4 (and 0, 1 at N = 4)
+    python -m benchmarks.speed.gpi --smoke   # tiny sizes (CI)
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from benchmarks.common.timing import interleaved_ms
+from torchrl_gamma import FlowGammaModel, FlowMatchingGammaModel, GPIPolicy, PendulumReward
+from torchrl_gamma.envs import make_env
+from torchrl_gamma.recipes.builders import make_sac
+
+
+def actors(n: int, hidden) -> list:
+    env = make_env("pendulum", seed=0)
+    out = []
+    for seed in range(n):
+        torch.manual_seed(seed)
+        _, actor = make_sac(
+            env,
+            hidden_sizes=hidden,
+            alpha_init=1.0,
+            loss_function="l2",
+            gamma=0.99,
+            device=torch.device("cpu"),
+        )
+        out.append(actor)
+    return out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--smoke", action="store_true")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--envs", type=int, default=8, help="states acted on together")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    hidden = [16] if args.smoke else [256, 256]
+    models = {
+        "flow": lambda: FlowGammaModel(3, 1, **(dict(num_layers=1, hidden_sizes=(8,)) if args.smoke else {})),
+        "fm": lambda: FlowMatchingGammaModel(3, 1, **(dict(hidden_sizes=(8,)) if args.smoke else {})),
+    }  # fmt: skip
+    ns = (1, 2) if args.smoke else (1, 2, 4)
+    ms = (2,) if args.smoke else (4, 16)
+    pool = actors(max(ns), hidden)
+    td = TensorDict(observation=torch.randn(args.envs, 3), batch_size=[args.envs])
+
+    def sac_step():
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            return pool[0](td.copy())
+
+    settings = [(n, m, 4) for n in ns for m in ms]
+    settings += [(max(ns), min(ms), c) for c in (0, 1)]  # fewer candidates: the cost's lever
+    fns = {"SAC actor": sac_step}
+    for kind, make in models.items():
+        for n, m, c in settings:
+            gpi = GPIPolicy(
+                [(pool[i], make()) for i in range(n)],
+                PendulumReward(),
+                model_gamma=0.9,
+                num_samples=m,
+                num_candidates=c,
+            )
+            fns[f"GPI {kind} N={n} M={m} C={c}"] = lambda gpi=gpi: gpi(td.copy())
+    kw = dict(rounds=1, repeats=2, warmup=1) if args.smoke else dict(rounds=3, repeats=5)
+    t = interleaved_ms(fns, **kw)
+    print(f"{args.envs} states, threads {args.threads}; C sampled candidates + the mode per policy")
+    print(f"{'action':<26} {'ms':>8} {'x SAC actor':>12}")
+    for name, ms_ in t.items():
+        print(f"{name:<26} {ms_:>8.1f} {ms_ / t['SAC actor']:>12.1f}")
+
+
+if __name__ == "__main__":
+    main()
