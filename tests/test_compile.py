@@ -67,14 +67,13 @@ def test_compiled_recipe_update_does_not_recompile_after_warmup(sac_loss):
         update(parts, buffer, cfg, with_metrics=False)
     assert dynamo_utils.counters["stats"]["unique_graphs"] == graphs
     assert sum(dynamo_utils.counters["graph_break"].values()) == sum(breaks.values())
-    # the breaks that remain, all known: the estimator reads γ̃ as a Python float (item()),
-    # and, with the SAC loss compiled, its target (which asks the estimator whether it reads
-    # the TD(0) bootstrap, a setting that changes in training) and the estimator are kept out
-    # of the SAC graph on purpose
+    # the breaks that remain, all known: none in the estimator's compiled rollout (it reads no
+    # host value), and, with the SAC loss compiled, its target (which asks the estimator
+    # whether it reads the TD(0) bootstrap, a setting that changes in training) and the
+    # estimator are kept out of the SAC graph on purpose
     target = "LazyTD0SACLoss._compute_target_v2"
-    kept_out = [target, "GammaMVEEstimator.value_estimate"]
-    allowed = ["Tensor.item()"] + (kept_out if sac_loss else [])
-    assert breaks and all(any(a in reason for a in allowed) for reason in breaks), breaks
+    allowed = [target, "GammaMVEEstimator.value_estimate"] if sac_loss else []
+    assert all(any(a in reason for a in allowed) for reason in breaks), breaks
     if sac_loss:
         assert any(target in reason for reason in breaks)
 

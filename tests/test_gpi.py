@@ -7,9 +7,9 @@ from tensordict.nn import TensorDictModule
 from torch.nn import functional as F
 from torchrl.collectors import Collector
 
+from benchmarks.speed.gpi import actors
 from torchrl_gamma import GaussianGammaModel, GPIPolicy, PendulumReward
 from torchrl_gamma.envs import make_env
-from torchrl_gamma.recipes.builders import make_sac
 from torchrl_gamma.validation import FiniteMDP
 
 S, A, G = 6, 3, 0.5
@@ -98,20 +98,10 @@ def test_sampled_candidates_cover_the_policies_actions():
 
 # ------------------------------------------------------------- as a TorchRL actor
 def pendulum_gpi(n=2):
-    env = make_env("pendulum", seed=0)
-    pairs = []
-    for seed in range(n):
-        torch.manual_seed(seed)
-        _, actor = make_sac(
-            env,
-            hidden_sizes=[16],
-            alpha_init=1.0,
-            loss_function="l2",
-            gamma=0.99,
-            device=torch.device("cpu"),
-        )
-        pairs.append((actor, GaussianGammaModel(3, 1, hidden_sizes=(8,))))
-    return env, GPIPolicy(pairs, PendulumReward(), model_gamma=0.9, num_samples=4)
+    pairs = [(actor, GaussianGammaModel(3, 1, hidden_sizes=(8,))) for actor in actors(n, [16])]
+    return make_env("pendulum", seed=0), GPIPolicy(
+        pairs, PendulumReward(), model_gamma=0.9, num_samples=4
+    )
 
 
 def test_gpi_drives_env_rollout_and_a_collector():
@@ -151,11 +141,7 @@ def test_errors():
             reward,
             model_gamma=G,
         )
-    env, _ = pendulum_gpi(1)
-    _, actor = make_sac(
-        env, hidden_sizes=[8], alpha_init=1.0, loss_function="l2", gamma=0.99,
-        device=torch.device("cpu"),
-    )  # fmt: skip
+    (actor,) = actors(1, [8])
     with pytest.raises(ValueError, match=r"acts in \[1\] but its γ-model takes actions of size 2"):
         GPIPolicy([(actor, GaussianGammaModel(3, 2, hidden_sizes=(8,)))], reward, model_gamma=G)
     two = TensorDictModule(lambda o, a: torch.cat([o[..., :1], o[..., 1:2]], -1),
