@@ -222,3 +222,36 @@ def test_reward_transfer_smoke_writes_the_table_and_resumes(tmp_path, one_ray_in
     untimed = [{k: v for k, v in r.items() if k not in ("eval_s", "eval_one_s")} for r in rows]
     again = list(csv.DictReader(open(out / "table.csv")))
     assert [{k: r[k] for k in u} for r, u in zip(again, untimed, strict=True)] == untimed
+
+
+def test_composition_needs_its_discount_among_the_cells():
+    from types import SimpleNamespace
+
+    args = SimpleNamespace(compose_from=None, compose_tail=0.01)
+    assert reward_transfer.composition_targets(args, [0.95, 0.99]) == []
+    args.compose_from = 0.95
+    assert reward_transfer.composition_targets(args, [0.95, 0.99]) == [0.99]
+    for gammas in ([0.99], [0.9, 0.95]):
+        with pytest.raises(SystemExit, match="must be one of --gammas"):
+            reward_transfer.composition_targets(args, gammas)
+    args.compose_tail = 1.5
+    with pytest.raises(SystemExit, match="--compose-tail must lie in"):
+        reward_transfer.composition_targets(args, [0.95, 0.99])
+
+
+@pytest.mark.slow
+def test_reward_transfer_scores_composed_gamma_models(tmp_path, one_ray_instance):
+    from torchrl_gamma.functional import horizon_for_tail
+
+    out = tmp_path / "out"
+    argv = ["--smoke", "--gammas", "0.5,0.7", "--compose-from", "0.5", "--no-multihead"]
+    reward_transfer.main([*argv, "--out", str(out)])
+    rows = {(r["gamma"], r["method"]): r for r in csv.DictReader(open(out / "table.csv"))}
+    for method in ("gamma_model_fm", "gamma_model_flow"):
+        composed = rows[("0.7", f"{method}_composed")]
+        source = rows[("0.5", method)]
+        assert composed["train_s"] == source["train_s"]  # charged the γ = 0.5 model's training
+        assert int(float(composed["horizon"])) == horizon_for_tail(0.5, 0.7, 0.01)
+        assert float(composed["tail_weight"]) <= 0.01
+        assert composed["model"].endswith("@from0.5") and float(composed["median_rel_mse"]) >= 0
+    assert ("0.5", "gamma_model_fm_composed") not in rows  # nothing composes to its own γ

@@ -23,10 +23,12 @@ from benchmarks.transfer.critics import GroupedMLP, fit_q, seconds_per_update
 from benchmarks.transfer.rewards import reward_family
 from benchmarks.transfer.values import relative_mse, true_values
 from torchrl_gamma import GammaModelValue
+from torchrl_gamma.functional import horizon_for_tail, terminal_weight
 
 __all__ = [
     "critic_budgets",
     "critic_chunks",
+    "composed_label",
     "critic_unit",
     "evaluate_critics",
     "evaluate_gamma_model",
@@ -51,8 +53,16 @@ def _truth(inputs, rewards, gamma, seed):
     )
 
 
-def _evaluation_path(env, gamma, label, args) -> Path:
-    """Where :func:`evaluate_gamma_model` writes the γ-model ``label``'s values."""
+def composed_label(label: str, source_gamma: float) -> str:
+    """The name of ``label``'s γ-model of discount ``source_gamma`` composed to a cell's γ."""
+    return f"{label}@from{source_gamma}"
+
+
+def _evaluation_path(env, gamma, label, args, source_gamma=None) -> Path:
+    """Where :func:`evaluate_gamma_model` writes the γ-model ``label``'s values (composed from
+    the model of discount ``source_gamma`` when given)."""
+    if source_gamma is not None:
+        label = composed_label(label, source_gamma)
     return _path(args, "cells", f"{env}_g{gamma}_{label}.json")
 
 
@@ -63,7 +73,7 @@ def prepare_cell(env, gamma, pargs) -> None:
     cell_inputs(env, gamma, pargs)
 
 
-def train_gamma_model(env, gamma, label, pargs, args) -> dict:
+def train_gamma_model(env, gamma, label, pargs, args, composed_to=()) -> dict:
     """A Ray task: one γ-model (a prediction-benchmark label) trained by generative TD on the
     policy's buffer — no reward anywhere — to the prediction benchmark's convergence rule;
     saved to ``<out>/models/``. Returns ``{train_s, steps, best_step}``.
@@ -71,11 +81,15 @@ def train_gamma_model(env, gamma, label, pargs, args) -> dict:
     The record (kept with the results) outlives the model file (a checkpoint, never
     committed): a run resumed on another machine before the model's evaluation was written
     trains it again, deterministically, and keeps the first record, whose ``train_s`` the
-    critics' budgets may already be counted from."""
+    critics' budgets may already be counted from. ``composed_to``: the longer discounts whose
+    composed evaluations (:func:`evaluate_gamma_model` with ``source_gamma=gamma``) also read
+    the model file."""
     info_path = _path(args, "models", f"{env}_g{gamma}_{label}.json")
     model_file = info_path.with_suffix(".pt")
     found = read_json(info_path)
-    evaluated = _evaluation_path(env, gamma, label, args).exists()
+    evaluations = [_evaluation_path(env, gamma, label, args)]
+    evaluations += [_evaluation_path(env, g, label, args, gamma) for g in composed_to]
+    evaluated = all(path.exists() for path in evaluations)
     if found is not None and (model_file.exists() or evaluated):
         return found
     torch.set_num_threads(1)
@@ -98,25 +112,35 @@ def train_gamma_model(env, gamma, label, pargs, args) -> dict:
     return result
 
 
-def evaluate_gamma_model(env, gamma, label, pargs, args) -> dict:
+def evaluate_gamma_model(env, gamma, label, pargs, args, source_gamma=None) -> dict:
     """A Ray task: the saved γ-model's values for all 1 + K rewards at the reported starts
     (:class:`~torchrl_gamma.GammaModelValue`, one sampling pass), their relative MSE against
-    the Monte-Carlo truth, and the seconds one pass takes for all rewards and for one."""
-    path = _evaluation_path(env, gamma, label, args)
+    the Monte-Carlo truth, and the seconds one pass takes for all rewards and for one.
+
+    With ``source_gamma`` < γ: the model of discount ``source_gamma`` composed to the cell's γ
+    (Theorem 1, no value network: the tail beyond H on the last step, H the smallest with
+    w_H <= ``args.compose_tail``), scored against the cell's truth."""
+    path = _evaluation_path(env, gamma, label, args, source_gamma)
     if (found := read_json(path)) is not None:
         return found
     torch.set_num_threads(1)
     inputs = cell_inputs(env, gamma, pargs)
     rewards = reward_family(env, args.num_goals, args.goal_seed)
     q, se2 = _truth(inputs, rewards, gamma, args.seed)
-    model = torch.load(_path(args, "models", f"{env}_g{gamma}_{label}.pt"), weights_only=False)
+    trained_gamma = gamma if source_gamma is None else source_gamma
+    model_file = _path(args, "models", f"{env}_g{trained_gamma}_{label}.pt")
+    model = torch.load(model_file, weights_only=False)
     model.eval()
+    composition = {}
+    if source_gamma is not None:
+        horizon = horizon_for_tail(source_gamma, gamma, args.compose_tail)
+        composition = dict(model_gamma=source_gamma, gamma=gamma, horizon=horizon)
     own_only = reward_family(env, 0, args.goal_seed)  # the env's reward alone: one column
 
     def values(reward_network):
         value = GammaModelValue(
-            model, inputs["actor"], reward_network, model_gamma=gamma,
-            num_samples=args.model_samples,
+            model, inputs["actor"], reward_network, num_samples=args.model_samples,
+            **(composition or dict(model_gamma=gamma)),
         )  # fmt: skip
         torch.manual_seed(args.seed)
         t0 = time.perf_counter()
@@ -138,6 +162,9 @@ def evaluate_gamma_model(env, gamma, label, pargs, args) -> dict:
         eval_s=eval_s,
         eval_one_s=one,
     )
+    if composition:
+        tail = float(terminal_weight(**composition))
+        result.update(horizon=composition["horizon"], tail_weight=tail)
     _write(path, result)
     return result
 

@@ -19,7 +19,11 @@ Methods (the ``method`` column):
   (the budget in updates, at the measured cost of one critic's update);
 - ``critic_equal_each``: the same critics given the γ-model's whole training time each;
 - ``critic_multihead`` (``--multihead``): one network with a head per reward, the γ-model's
-  training time in all: it needs every reward before training, so it is an upper reference.
+  training time in all: it needs every reward before training, so it is an upper reference;
+- ``gamma_model_fm_composed``, ``gamma_model_flow_composed`` (``--compose-from γ_0``): in each
+  cell of a discount γ > γ_0, the γ_0 cell's γ-models composed to γ (Theorem 1, no value
+  network, H the smallest with a tail weight at most ``--compose-tail``), charged the γ_0
+  model's training time.
 
 The critics' budget is the flow-matching γ-model's training time (``--budget-model``).
 Runs are Ray tasks (:mod:`benchmarks.common.runner`); each writes its result under
@@ -66,7 +70,7 @@ KEYS = (
     "envs", "gammas", "fm_model", "flow_model", "budget_model", "prediction_protocol",
     "num_goals", "goal_seed", "model_samples", "eval_repeats", "ks", "multihead",
     "critic_hidden", "critic_batch", "critic_lr", "critic_tau", "critic_max_updates",
-    "critic_chunk", "seed",
+    "critic_chunk", "seed", "compose_from", "compose_tail",
 )  # fmt: skip
 
 
@@ -113,6 +117,14 @@ def parser_for(protocol: dict) -> argparse.ArgumentParser:
         "chunk's training at most, and a cell's critics train in parallel",
     )  # fmt: skip
     parser.add_argument("--seed", type=int)
+    parser.add_argument(
+        "--compose-from", type=float,
+        help="also score this discount's γ-models composed to each longer one (a --gammas entry)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--compose-tail", type=float, default=0.01,
+        help="the largest weight left beyond the composed rollout (picks its H)",
+    )  # fmt: skip
     add_runner_arguments(parser)
     parser.add_argument("--out", default=None, help="default results/transfer/<protocol>")
     parser.add_argument("--analyse-only", action="store_true", help="tables from <out>")
@@ -151,6 +163,7 @@ def main(argv=None):
     pargs = prediction_args(args, out)
     labels = {"gamma_model_fm": args.fm_model, "gamma_model_flow": args.flow_model}
     cells = [(env, g) for env in envs for g in gammas]
+    composed_to = composition_targets(args, gammas)
     write_meta(out, module="benchmarks.transfer.reward_transfer", argv=argv,
                protocol=protocol["name"], config=dict(vars(args), labels=labels))  # fmt: skip
     t0 = time.perf_counter()
@@ -161,7 +174,8 @@ def main(argv=None):
             for _ in run_tasks(prepare_cell, [(*cell, pargs) for cell in cells]):
                 pass
             # the γ-models, and each cell's cost of a critic update (the critics' unit)
-            jobs = [(train_gamma_model, (*cell, label, pargs, args))
+            jobs = [(train_gamma_model, (*cell, label, pargs, args,
+                                         composed_to if cell[1] == args.compose_from else ()))
                     for cell in cells for label in labels.values()]  # fmt: skip
             jobs += [(critic_unit, (*cell, pargs, args)) for cell in cells]
             done = {}
@@ -173,6 +187,8 @@ def main(argv=None):
             # the γ-models' evaluations first: their model files are not kept with the results
             jobs = [(evaluate_gamma_model, (*cell, label, pargs, args))
                     for cell in cells for label in labels.values()]  # fmt: skip
+            jobs += [(evaluate_gamma_model, (env, g, label, pargs, args, args.compose_from))
+                     for env in envs for g in composed_to for label in labels.values()]  # fmt: skip
             for cell in cells:
                 reference = done[("train_gamma_model", *cell, budget)]
                 unit = done[("critic_unit", *cell)]
@@ -191,6 +207,21 @@ def main(argv=None):
             f"{row['train_s']:7.0f} s  eval {row['eval_s']:.3f} s"
         )
     print(f"wrote {out} in {time.perf_counter() - t0:.0f} s")
+
+
+def composition_targets(args, gammas) -> list[float]:
+    """The cells' discounts that ``--compose-from`` composes to (none without it)."""
+    if args.compose_from is None:
+        return []
+    targets = [g for g in gammas if g > args.compose_from]
+    if args.compose_from not in gammas or not targets:
+        raise SystemExit(
+            f"--compose-from {args.compose_from} composes that discount's γ-models (trained in "
+            f"its cells) to longer ones: it must be one of --gammas {gammas}, below another"
+        )
+    if not 0 < args.compose_tail < 1:
+        raise SystemExit(f"--compose-tail must lie in (0, 1), got {args.compose_tail}")
+    return targets
 
 
 def _call(fn, job):

@@ -8,7 +8,7 @@ import numpy as np
 
 from benchmarks.common.csvio import write_csv
 from benchmarks.common.files import read_json
-from benchmarks.transfer.cells import read_critics
+from benchmarks.transfer.cells import composed_label, read_critics
 
 __all__ = ["summary_row", "write_tables"]
 
@@ -48,15 +48,24 @@ def write_tables(out: Path, cells, labels: dict, args) -> list[dict]:
         trained = {
             m: read_json(out / "models" / f"{env}_g{gamma}_{lab}.json") for m, lab in labels.items()
         }
-        for method, label in labels.items():
+        source = getattr(args, "compose_from", None)
+        models = [(m, lab, trained[m]) for m, lab in labels.items()]
+        if source is not None and gamma > source:  # the source cell's models, composed
+            models += [
+                (f"{m}_composed", composed_label(lab, source),
+                 read_json(out / "models" / f"{env}_g{source}_{lab}.json"))
+                for m, lab in labels.items()
+            ]  # fmt: skip
+        for method, label, record in models:
             result = read_json(out / "cells" / f"{env}_g{gamma}_{label}.json")
-            if result is None or trained[method] is None:
+            if result is None or record is None:
                 continue
-            fields = dict(cell, method=method, model=label, train_s=trained[method]["train_s"],
+            fields = dict(cell, method=method, model=label, train_s=record["train_s"],
                           eval_s=result["eval_s"], eval_one_s=result["eval_one_s"],
-                          updates=trained[method]["best_step"])  # fmt: skip
+                          updates=record["best_step"])  # fmt: skip
             row = summary_row(result["rel_mse"], **fields)
             row["floor_median"] = float(np.nanmedian(result["floor"][1:]))
+            row.update({k: result[k] for k in ("horizon", "tail_weight") if k in result})
             table.append(row)
             keys = ("floor", "true_mean", "true_std", "estimate_mean", "estimate_std")
             extra = {k: result[k] for k in keys if k in result}
