@@ -19,6 +19,16 @@ def median_ms(fn: Callable[[], object], *, repeats: int = 20, warmup: int = 3) -
     return 1e3 * times[len(times) // 2]
 
 
+def print_ratios(
+    times: dict[str, float], base: str, *, label: str, width: int, ratio_width: int = 8,
+    digits: int = 2,
+) -> None:  # fmt: skip
+    """One line per entry of ``times`` (ms): its name, its ms and its ratio to ``base``'s."""
+    print(f"{label:<{width}} {'ms':>8} {'x ' + base:>{ratio_width}}")
+    for name, ms in times.items():
+        print(f"{name:<{width}} {ms:>8.1f} {ms / times[base]:>{ratio_width}.{digits}f}")
+
+
 def interleaved_ms(
     fns: dict[str, Callable[[], object]], *, rounds: int = 3, repeats: int = 10, warmup: int = 3
 ) -> dict[str, float]:

@@ -16,7 +16,7 @@ import argparse
 import torch
 
 from benchmarks.common.sac_setup import make_sac, reward_module, sac_step_fn, transitions
-from benchmarks.common.timing import interleaved_ms
+from benchmarks.common.timing import interleaved_ms, print_ratios
 from benchmarks.speed.losses import gamma_step_fn
 from torchrl_gamma import FlowGammaModel, GammaModelLoss, GammaMVEEstimator
 
@@ -61,9 +61,7 @@ def main(argv=None):
     kw = dict(rounds=1, repeats=2, warmup=1) if args.smoke else dict(rounds=3, repeats=5)
     t = interleaved_ms(fns, **kw)
     print(f"obs dim {obs_dim}, batch {batch}, threads {args.threads}")
-    print(f"{'update':<18} {'ms':>8} {'x TD(0)':>8}")
-    for name, ms in t.items():
-        print(f"{name:<18} {ms:>8.1f} {ms / t['TD(0)']:>8.2f}")
+    print_ratios(t, "TD(0)", label="update", width=18)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from benchmarks.common.timing import interleaved_ms
+from benchmarks.common.timing import interleaved_ms, print_ratios
 from torchrl_gamma import FlowGammaModel, FlowMatchingGammaModel, GPIPolicy, PendulumReward
 from torchrl_gamma.envs import make_env
 from torchrl_gamma.recipes.builders import make_sac
@@ -79,9 +79,7 @@ def main(argv=None):
     kw = dict(rounds=1, repeats=2, warmup=1) if args.smoke else dict(rounds=3, repeats=5)
     t = interleaved_ms(fns, **kw)
     print(f"{args.envs} states, threads {args.threads}; C sampled candidates + the mode per policy")
-    print(f"{'action':<26} {'ms':>8} {'x SAC actor':>12}")
-    for name, ms_ in t.items():
-        print(f"{name:<26} {ms_:>8.1f} {ms_ / t['SAC actor']:>12.1f}")
+    print_ratios(t, "SAC actor", label="action", width=26, ratio_width=12, digits=1)
 
 
 if __name__ == "__main__":

@@ -71,7 +71,10 @@ def expansion_candidates(
         reward: ``td [*T] -> [*T, *C]``: the reward of each state and action, C its columns
             (``()`` for one reward, ``(K,)`` for K).
         value: ``td [*T] -> (V [*T, *C], members [K', *T, *C] or None)``, the bootstrap, or
-            ``None`` when its weight w_h is 0 (γ̃ = γ).
+            ``None``: no bootstrap, the weight w_h beyond step h carried by step h itself
+            (V = r / (1 - γ̃) there: the law of
+            :func:`~torchrl_gamma.functional.composition_weights`; exact at γ̃ = γ, where
+            w_h = 0). ``None`` needs h >= 1 and no bonus.
         model_gamma, gamma: γ and γ̃.
         convention: ``"departure"`` or ``"arrival"``.
         first: the first horizon computed (``H`` for the last candidate alone).
@@ -105,6 +108,8 @@ def expansion_candidates(
         if first == 0:  # V at s' (with a') too
             steps = torch.cat([start.unsqueeze(-1), steps], -1)
     if value is None:
+        if first < 1 or bonus is not None:
+            raise ValueError("without a value network every candidate needs h >= 1 and no bonus")
         values = None
     else:  # V at the steps first..H (with their actions): [1 + K', M, *B, *C, H + 1 - first]
         v, members = value(steps.copy())
@@ -127,12 +132,14 @@ def expansion_candidates(
     if step_bonus is not None and columns:  # a per-state bonus, broadcast over the columns
         step_bonus = step_bonus.reshape(*step_bonus.shape[:-1], *[1] * columns, horizon)
     k = 1 if values is None else values.shape[0]
-    tail = torch.zeros((), dtype=rewards.dtype, device=rewards.device)
     return torch.stack(
         [
             gamma_mve_value(
                 rewards[..., :h].expand(k, *rewards.shape[:-1], h),
-                tail.expand(k, *rewards.shape[:-1]) if values is None else values[..., i],
+                # no bootstrap: step h's own reward carries the weight beyond it
+                rewards[..., h - 1].expand(k, *rewards.shape[:-1]) / (1 - gamma)
+                if values is None
+                else values[..., i],
                 model_gamma=model_gamma,
                 gamma=gamma,
                 convention=convention,

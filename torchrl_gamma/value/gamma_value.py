@@ -229,14 +229,11 @@ class GammaModelValue(TensorDictModuleBase):
             out = self._columns(self.value_network, td, keys.value, "value_network", columns["k"])
             return out, None
 
-        def tail_on_last_step(td):  # the mass beyond H on step H: V = r / (1 - γ̃) there
-            return reward(td) / (1 - self.gamma), None
-
         per_sample = expansion_candidates(
             start,
             rollout,
             reward=reward,
-            value=None if not reweight else (tail_on_last_step if self.composed else value),
+            value=value if reweight and not self.composed else None,  # None: tail on step H
             model_gamma=self.model_gamma,
             gamma=self.gamma,
             convention=self.reward_convention,
