@@ -127,9 +127,11 @@ def model_path(args, env, gamma) -> Path:
     return Path(args.out) / "models" / f"{env}_g{gamma}_{args.label}.pt"
 
 
-def fit_model(env, gamma, args, inputs) -> tuple:
+def fit_model(env, gamma, args, inputs, evaluate: Callable | None = None) -> tuple:
     """Train one γ-model (``args`` from :func:`model_options`) on the cell's buffer —
-    with ``--converge`` to the validation rule — and return ``(model, curve, info)``
+    with ``--converge`` to the validation rule; with ``evaluate`` (model -> metrics, ``emd``
+    among them) for all ``args.steps`` updates, recording ``evaluate`` every
+    ``--eval-every`` — and return ``(model, curve, info)``
     (:func:`~benchmarks.prediction.models.train_gamma_model`)."""
     data = inputs["data"]
     obs_dim, act_dim = data["observation"].shape[-1], data["action"].shape[-1]
@@ -138,7 +140,9 @@ def fit_model(env, gamma, args, inputs) -> tuple:
     if is_flow_matching(spec) and args.fm_hidden and not args.tiny:
         hidden = tuple(int(h) for h in str(args.fm_hidden).split(","))
     converge = {}
-    if args.converge:
+    if evaluate is not None:
+        converge = dict(evaluate=evaluate, eval_every=args.eval_every, rule=None)
+    elif args.converge:
         converge = dict(
             evaluate=validation_metrics(inputs, prediction_reward(env), gamma, args.seed),
             eval_every=args.eval_every,

@@ -10,6 +10,7 @@ import torch
 
 from benchmarks.prediction.convergence import Plateau, train_to_convergence
 from torchrl_gamma import (
+    ClampedGammaModel,
     DiscountSchedule,
     FlowGammaModel,
     FlowMatchingGammaModel,
@@ -18,6 +19,7 @@ from torchrl_gamma import (
     GammaModelTrainer,
     GANGammaModel,
 )
+from torchrl_gamma.envs import ENVIRONMENTS
 
 
 @dataclass(frozen=True)
@@ -179,3 +181,14 @@ def train_gamma_model(
         tau_end=tau_end,
     )
     return model, curve, info
+
+
+def support_model(model: GammaModelModule, env: str, data) -> ClampedGammaModel:
+    """``model`` with its samples kept on the data's support: ``env``'s (cos, sin) pairs onto
+    the unit circle, then every coordinate into the range the buffer ``data`` spans
+    (its observations and next observations)."""
+    obs = torch.cat([data["observation"], data["next", "observation"]])
+    return ClampedGammaModel(
+        model, low=obs.min(0).values, high=obs.max(0).values,
+        angle_pairs=ENVIRONMENTS[env].angle_pairs,
+    )  # fmt: skip

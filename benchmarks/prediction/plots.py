@@ -129,3 +129,35 @@ def plot_convergence(curve, path):
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def plot_curves(curves, critics, path):
+    """Per env: the held-out goal rewards' median relative value MSE against training seconds
+    (γ-models with and without the support projection, critics sharing that time), and the
+    held-out EMD against updates (``benchmarks.prediction.curves``)."""
+    plt = _plt()
+    envs = list(dict.fromkeys(p["env"] for p in curves))
+    fig, axes = plt.subplots(2, len(envs), figsize=(4.2 * len(envs), 6.4), squeeze=False)
+    for j, env in enumerate(envs):
+        top, bottom = axes[0, j], axes[1, j]
+        for model in dict.fromkeys(p["model"] for p in curves if p["env"] == env):
+            pts = [p for p in curves if p["env"] == env and p["model"] == model]
+            sec = [p["seconds"] for p in pts]
+            line = top.plot(sec, [p["test_goal_rel"] for p in pts], label=model)[0]
+            top.plot(sec, [p["test_goal_rel_clamped"] for p in pts], ls="--",
+                     color=line.get_color(), label=f"{model}, on support")  # fmt: skip
+            bottom.plot([p["step"] for p in pts], [p["test_emd"] for p in pts], label=model,
+                        color=line.get_color())  # fmt: skip
+        for tau in dict.fromkeys(c["critic_tau"] for c in critics if c["env"] == env):
+            pts = [c for c in critics if c["env"] == env and c["critic_tau"] == tau]
+            top.plot([c["seconds"] for c in pts], [c["goal_rel"] for c in pts], ls=":",
+                     marker=".", label=f"17 critics, τ = {tau}")  # fmt: skip
+        top.axhline(1.0, color="gray", lw=0.8)
+        top.set(yscale="log", title=env, xlabel="training seconds (critics: shared)",
+                ylabel="held-out median rel. value MSE")  # fmt: skip
+        bottom.set(xlabel="γ-model updates", ylabel="held-out EMD")
+        top.legend(fontsize=6)
+        bottom.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

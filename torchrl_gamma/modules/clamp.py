@@ -71,7 +71,12 @@ class ClampedGammaModel(GammaModelModule):
         self.register_buffer("high", high)
 
     def sample(self, observation, action, num_samples=None):
-        x = self.inner.sample(observation, action, num_samples=num_samples)
+        return self.project(self.inner.sample(observation, action, num_samples=num_samples))
+
+    def project(self, x: torch.Tensor) -> torch.Tensor:
+        """States ``[..., obs_dim]`` projected as :meth:`sample` projects the inner model's:
+        each angle pair onto the unit circle, then into ``[low, high]`` (e.g. to score one set
+        of samples with and without the projection)."""
         if self.angle_pairs:
             x = x.clone()
             for i, j in self.angle_pairs:
