@@ -31,10 +31,25 @@ from benchmarks.prediction.truth import (
     prediction_reward,
     start_order,
 )
+from torchrl_gamma import ComposedGammaModel
 
 
 def policy_dir(args, env) -> Path:
     return Path(args.policy_dir.format(env=env))
+
+
+def policy_store(args) -> Path | None:
+    """Where the committed policies are read from (and written to when missing): none for a
+    tiny protocol or an empty ``--policy-store``."""
+    store = getattr(args, "policy_store", "")
+    return None if args.tiny or not store else Path(store)
+
+
+def get_policy(env, args):
+    """``(actor, buffer, policy id)`` of ``env`` under ``args`` (:func:`load_policy`)."""
+    return load_policy(
+        env, policy_dir(args, env), args.policy_frames, args.tiny, policy_store(args)
+    )
 
 
 def cell_inputs(env, gamma, args) -> dict:
@@ -43,7 +58,7 @@ def cell_inputs(env, gamma, args) -> dict:
     from the cache; :func:`prepare_cell` makes that first call, and the value map's), and
     with ``--converge`` the validation starts (disjoint from the reported ones) and theirs."""
     torch.set_num_threads(1)
-    actor, data, policy_id = load_policy(env, policy_dir(args, env), args.policy_frames, args.tiny)
+    actor, data, policy_id = get_policy(env, args)
     idx = start_order(data, args.seed)
     out = dict(actor=actor, data=data, policy_id=policy_id)
     splits = [("", idx[: args.starts])]
@@ -202,22 +217,61 @@ def run_model(env, gamma, args, loaded) -> dict:
     return out
 
 
+def composed_label(label: str, source_gamma: float) -> str:
+    """The name of ``label``'s γ-model of discount ``source_gamma`` composed to a cell's γ."""
+    return f"{label}@from{source_gamma}"
+
+
+def run_composed(env, gamma, args, source_gamma, source_rows) -> dict:
+    """A Ray task: the model ``args.label`` trained in the (env, ``source_gamma``) cell (its
+    saved file) composed to the cell's γ by Theorem 1 (:class:`~torchrl_gamma.ComposedGammaModel`,
+    H the smallest rollout whose tail weight is at most ``--compose-tail``) and scored on the
+    cell's ground truth like a trained model; charged the source model's training
+    (``source_rows``: its per-start rows)."""
+    inputs = cell_inputs(env, gamma, args)
+    actor, obs, act = (inputs[k] for k in ("actor", "obs", "act"))
+    base = torch.load(model_path(args, env, source_gamma), weights_only=False)
+    base.eval()
+    model = ComposedGammaModel(
+        base, actor, model_gamma=source_gamma, gamma=gamma, tail_weight=args.compose_tail
+    )
+    per_start, samples = evaluate_gamma_model(
+        model, obs, act, inputs["truth"], prediction_reward(env), actor, gamma, seed=args.seed
+    )
+    label, first = composed_label(args.label, source_gamma), source_rows[0]
+    for r in per_start:
+        r.update(
+            env=env, gamma=gamma, model=label, train_steps=first["train_steps"],
+            train_seconds=first["train_seconds"], stop_steps=first["stop_steps"],
+            horizon=model.horizon, tail_weight=float(model.tail_weight),
+        )  # fmt: skip
+    means = mean_metrics(per_start)
+    print(
+        f"  {env:9s} γ={gamma:<5} {label:13s} EMD {means['emd']:7.3f}  "
+        f"value MSE {means['value_mse']:10.3f}  (H = {model.horizon})",
+        flush=True,
+    )
+    return dict(rows=per_start, samples=samples, truth=inputs["truth"][:3], obs=obs[:3].numpy(),
+                curve=[])  # fmt: skip
+
+
 def merge_cells(cells, results: dict, labels) -> dict:
     """Per (env, γ) cell: the models' rows, samples and value maps together, in ``labels``
     order (``results`` keyed by (env, γ, label))."""
     merged = {}
     for cell in cells:
-        parts = [results[(*cell, label)] for label in labels]
+        here = [label for label in labels if (*cell, label) in results]  # composed: some cells
+        parts = [results[(*cell, label)] for label in here]
         out = dict(
             rows=[r for p in parts for r in p["rows"]],
-            samples={label: p["samples"] for label, p in zip(labels, parts, strict=True)},
+            samples={label: p["samples"] for label, p in zip(here, parts, strict=True)},
             truth=parts[0]["truth"],
             obs=parts[0]["obs"],
         )
         if "value_map" in parts[0]:
             th, thd, maps = parts[0]["value_map"]
             for p in parts[1:]:
-                maps.update(p["value_map"][2])
+                maps.update(p.get("value_map", (None, None, {}))[2])
             out["value_map"] = (th, thd, maps)
         merged[cell] = out
     return merged

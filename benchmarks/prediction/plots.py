@@ -39,6 +39,9 @@ def plot_samples(env, cells, models, gammas, path):
         cell = cells[(env, gamma)]
         for i, name in enumerate(models):
             ax = axes[i][j]
+            if name not in cell["samples"]:  # a composed model: only in its longer cells
+                ax.axis("off")
+                continue
             for k in range(len(cell["truth"])):
                 t, m = coords(cell["truth"][k]), coords(cell["samples"][name][k])
                 ax.scatter(*t.T, s=3, c="lightgrey", label="ground truth" if k == 0 else None)

@@ -74,11 +74,13 @@ from benchmarks.common.meta import write_meta  # noqa: E402
 from benchmarks.common.protocols import protocol_from_argv, protocol_names  # noqa: E402
 from benchmarks.common.runner import add_runner_arguments, ray_session, run_tasks  # noqa: E402
 from benchmarks.prediction.cells import (  # noqa: E402
+    composed_label,
     floor_cell,
+    get_policy,
     merge_cells,
     model_options,
-    policy_dir,
     prepare_cell,
+    run_composed,
     run_model,
 )
 from benchmarks.prediction.metrics import (  # noqa: E402
@@ -96,7 +98,7 @@ from benchmarks.prediction.plots import (  # noqa: E402
     plot_samples,
     plot_value_map,
 )
-from benchmarks.prediction.truth import FLOOR_MODEL, load_policy  # noqa: E402
+from benchmarks.prediction.truth import FLOOR_MODEL  # noqa: E402
 
 PROTOCOLS = Path(__file__).resolve().parent / "protocols"
 # the converged protocol: the table of docs/results/prediction.md
@@ -106,7 +108,7 @@ KEYS = (
     "envs", "gammas", "models", "steps", "tau", "tau_end", "curriculum_steps", "converge",
     "eval_every", "patience", "min_rel", "monitor", "val_starts", "fm_hidden", "fm_steps",
     "fm_method", "fm_frequencies", "save_models", "starts", "samples", "grid", "map_samples",
-    "map_rollouts", "policy_frames", "floor", "seed", "tiny",
+    "map_rollouts", "policy_frames", "floor", "seed", "tiny", "compose_from", "compose_tail",
 )  # fmt: skip
 
 
@@ -166,6 +168,17 @@ def parser_for(protocol: dict) -> argparse.ArgumentParser:
         "not improved by --min-rel for --patience evaluations (counted once γ is reached), "
         "keep the best validation model; writes curves.csv and convergence.png",
     )
+    comp = parser.add_argument_group("composition (Theorem 1)")
+    comp.add_argument(
+        "--compose-from",
+        type=float,
+        default=None,
+        help="also score each model trained at this discount (one of --gammas) composed to "
+        "every longer one of --gammas, as <model>@from<γ0> (charged its training)",
+    )
+    comp.add_argument(
+        "--compose-tail", type=float, default=0.01, help="the composition's largest tail weight"
+    )
     conv.add_argument("--eval-every", type=int, default=500)
     conv.add_argument("--patience", type=int, default=4)
     conv.add_argument("--min-rel", type=float, default=0.02, help="relative improvement needed")
@@ -190,6 +203,11 @@ def parser_for(protocol: dict) -> argparse.ArgumentParser:
     parser.add_argument("--map-rollouts", type=int, default=8)
     parser.add_argument("--policy-frames", type=int, default=6000)
     parser.add_argument("--policy-dir", default=str(ROOT / "benchmarks/cache/policies/{env}"))
+    parser.add_argument(
+        "--policy-store",
+        default=str(ROOT / "docs/results/prediction/policies"),
+        help="committed policies <env>.pt, read first (written when missing); '' for none",
+    )
     parser.add_argument("--cache", default=str(ROOT / "benchmarks/cache/ground_truth"))
     parser.add_argument("--out", default=None, help="default results/prediction/<protocol>")
     parser.add_argument(
@@ -253,6 +271,12 @@ def run_cells(cells, runs: dict, loaded: dict, args) -> tuple[dict, list]:
             pass
         tasks = [(*cell, options, loaded) for cell in cells for options in runs.values()]
         results = {(*t[:2], t[2].label): r for t, r in run_tasks(run_model, tasks)}
+        source = args.compose_from
+        tasks = [(env, gamma, options, source, results[(env, source, label)]["rows"])
+                 for env, gamma in cells if source is not None and gamma > source
+                 for label, options in runs.items()]  # fmt: skip
+        for t, r in run_tasks(run_composed, tasks):
+            results[(*t[:2], composed_label(t[2].label, source))] = r
         floor_tasks = [(*cell, args) for cell in cells] if args.floor else []
         floors = [r for _, rs in run_tasks(floor_cell, floor_tasks) for r in rs]
     return results, floors
@@ -284,6 +308,17 @@ def main(argv=None):
     for env in envs:
         if env not in PLOT_COORDS:
             raise SystemExit(f"env {env!r} not supported here; choose from {sorted(PLOT_COORDS)}")
+    if args.compose_from is not None:
+        targets = [g for g in args.gamma_list if g > args.compose_from]
+        if args.compose_from not in args.gamma_list or not targets:
+            raise SystemExit(
+                f"--compose-from {args.compose_from} composes the models trained at that "
+                f"discount to longer ones: it must be one of --gammas {args.gamma_list}, below "
+                "another"
+            )
+        if not 0 < args.compose_tail < 1:
+            raise SystemExit(f"--compose-tail must lie in (0, 1), got {args.compose_tail}")
+        args.save_models = True  # the composed models read the trained ones' files
     out.mkdir(parents=True, exist_ok=True)
     resolved = {k: v for k, v in vars(args).items() if k != "gamma_list"}
     resolved["model_config"] = model_config(args, labels, loaded)
@@ -293,12 +328,15 @@ def main(argv=None):
     runs = {label + args.tag: model_options(args, label) for label in labels}
     cells = [(e, g) for e in envs for g in args.gamma_list] if labels or args.floor else []
     for env in dict.fromkeys(env for env, _ in cells):  # each policy once, before the workers
-        load_policy(env, policy_dir(args, env), args.policy_frames, args.tiny)
+        get_policy(env, args)
     results, floors = run_cells(cells, runs, loaded, args) if cells else ({}, [])
-    by_cell = merge_cells(cells, results, list(runs)) if runs else {}
+    composed = [composed_label(label, args.compose_from) for label in runs] * (
+        args.compose_from is not None
+    )
+    by_cell = merge_cells(cells, results, [*runs, *composed]) if runs else {}
     rows = [r for c in by_cell.values() for r in c["rows"]] + floors
     curve = [p for result in results.values() for p in result["curve"]]
-    here = list(runs)  # the models with samples (plots of samples show these)
+    here = [*runs, *composed]  # the models with samples (plots of samples show these)
     for path in args.merge:
         before = {(r["env"], float(r["gamma"]), r["model"]) for r in rows}
         rows = merge_rows(rows, Path(path))

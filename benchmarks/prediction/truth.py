@@ -40,8 +40,14 @@ def policy_config(env: str, frames: int, run_dir: Path, tiny: bool):
     return recipe_config("sac", overrides)
 
 
-def load_policy(env: str, policy_dir: Path, frames: int, tiny: bool):
-    """The SAC recipe's actor and replay buffer from ``policy_dir`` (trained there if absent).
+def load_policy(env: str, policy_dir: Path, frames: int, tiny: bool, store: Path | None = None):
+    """The SAC recipe's actor and replay buffer for ``env``.
+
+    With ``store``: read from ``store/<env>.pt`` when that file exists (the committed policy:
+    its actor's weights, network widths and buffer, so that a later change to the recipe
+    cannot change what the benchmarks evaluate); otherwise trained into ``policy_dir`` (or read
+    from its checkpoint) and written there. Without: the checkpoint in ``policy_dir``, trained
+    if absent.
 
     Returns ``(actor, transitions TensorDict, policy id)``; the id hashes the actor's weights
     and keys the ground-truth cache.
@@ -51,8 +57,20 @@ def load_policy(env: str, policy_dir: Path, frames: int, tiny: bool):
     from recipes.sac_gmve import train
     from torchrl_gamma.recipes.builders import build_parts
 
-    ckpt = policy_dir / "checkpoints" / "last.pt"
     cfg = policy_config(env, frames, policy_dir, tiny)
+    stored = None if store is None else Path(store) / f"{env}.pt"
+    if stored is not None and stored.is_file():
+        saved = torch.load(stored, weights_only=False)
+        if saved["frames"] != frames:
+            raise ValueError(
+                f"{stored} holds a policy trained for {saved['frames']} frames, not the "
+                f"{frames} asked for: pass the store's --policy-frames, or another store"
+            )
+        cfg.network = saved["network"]
+        parts = build_parts(cfg, make_env(env), torch.device("cpu"))
+        parts.actor.load_state_dict(saved["actor"])
+        return parts.actor, TensorDict(saved["data"], batch_size=[saved["size"]]), _digest(parts)
+    ckpt = policy_dir / "checkpoints" / "last.pt"
     if not ckpt.exists():
         print(f"training a SAC policy for {env} ({frames} frames) into {policy_dir}", flush=True)
         os.environ.setdefault("TQDM_DISABLE", "1")
@@ -70,10 +88,19 @@ def load_policy(env: str, policy_dir: Path, frames: int, tiny: bool):
     rb = ReplayBuffer(storage=LazyTensorStorage(saved["replay_buffer"]["size"]))
     rb.load_state_dict(state["replay_buffer"])
     data = rb[: len(rb)]
+    if stored is not None:
+        stored.parent.mkdir(parents=True, exist_ok=True)
+        policy = dict(env=env, frames=frames, network=saved["network"], size=len(data),
+                      actor=parts.actor.state_dict(), data=data.clone().to_dict())  # fmt: skip
+        torch.save(policy, stored)
+    return parts.actor, data, _digest(parts)
+
+
+def _digest(parts) -> str:
     digest = hashlib.sha1()
     for p in parts.actor.parameters():
         digest.update(p.detach().numpy().tobytes())
-    return parts.actor, data, digest.hexdigest()[:10]
+    return digest.hexdigest()[:10]
 
 
 def numpy_policy(actor):

@@ -51,8 +51,7 @@ from benchmarks.common.meta import write_meta  # noqa: E402
 from benchmarks.common.protocols import protocol_from_argv, protocol_names  # noqa: E402
 from benchmarks.common.runner import add_runner_arguments, ray_session, run_tasks  # noqa: E402
 from benchmarks.prediction import quality  # noqa: E402
-from benchmarks.prediction.cells import policy_dir  # noqa: E402
-from benchmarks.prediction.truth import load_policy  # noqa: E402
+from benchmarks.prediction.cells import get_policy  # noqa: E402
 from benchmarks.transfer.cells import (  # noqa: E402
     critic_chunks,
     critic_unit,
@@ -169,7 +168,7 @@ def main(argv=None):
     t0 = time.perf_counter()
     if not args.analyse_only:
         for env in envs:  # each policy once, before the workers
-            load_policy(env, policy_dir(pargs, env), pargs.policy_frames, pargs.tiny)
+            get_policy(env, pargs)
         with ray_session(workers=args.workers, address=args.address):
             for _ in run_tasks(prepare_cell, [(*cell, pargs) for cell in cells]):
                 pass

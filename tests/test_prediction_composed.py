@@ -1,0 +1,54 @@
+"""The prediction benchmark's composed rows (a shorter-discount model composed by Theorem 1 and
+scored on the longer cell's ground truth) and its committed policy store."""
+
+import csv
+
+import pytest
+import torch
+
+from torchrl_gamma.functional import horizon_for_tail
+
+torch.set_num_threads(1)
+
+
+@pytest.mark.slow
+def test_composed_rows_are_scored_in_the_longer_cells_and_charged_the_source(tmp_path,
+                                                                            one_ray_instance):  # fmt: skip
+    from benchmarks.prediction import quality
+
+    out = tmp_path / "q"
+    quality.main(["--smoke", "--compose-from", "0.5", "--out", str(out), "--workers", "1"])
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    composed = [r for r in rows if r["model"].endswith("@from0.5")]
+    assert {(r["model"], r["gamma"]) for r in composed} == {
+        ("flow_mle@from0.5", "0.9"), ("gan@from0.5", "0.9")
+    }  # fmt: skip
+    assert {r["horizon"] for r in composed} == {str(horizon_for_tail(0.5, 0.9, 0.01))}
+    assert all(float(r["tail_weight"]) <= 0.01 for r in composed)
+    source = {r["model"]: r["train_seconds"] for r in rows if r["gamma"] == "0.5"}
+    for r in composed:
+        assert r["train_seconds"] == source[r["model"].split("@")[0]]
+    assert len(composed) == 2 * 2  # every reported start of the smoke protocol
+    assert (out / "models" / "pendulum_g0.5_flow_mle.pt").exists()  # what composition reads
+
+
+def test_compose_from_must_be_a_shorter_cell(tmp_path):
+    from benchmarks.prediction import quality
+
+    with pytest.raises(SystemExit, match="must be one of --gammas"):
+        quality.main(["--smoke", "--compose-from", "0.9", "--out", str(tmp_path)])
+
+
+@pytest.mark.slow
+def test_policy_store_is_read_first_and_checks_its_frames(tmp_path):
+    from benchmarks.prediction.truth import load_policy
+
+    store = tmp_path / "store"
+    actor, data, policy_id = load_policy("pendulum", tmp_path / "train", 300, True, store)
+    assert (store / "pendulum.pt").is_file()
+    again, data2, id2 = load_policy("pendulum", tmp_path / "nowhere", 300, True, store)
+    assert id2 == policy_id and len(data2) == len(data)
+    for key in data.keys(True, True):
+        assert torch.equal(data[key], data2[key])
+    with pytest.raises(ValueError, match="trained for 300 frames, not the 600"):
+        load_policy("pendulum", tmp_path / "nowhere", 600, True, store)
