@@ -52,9 +52,9 @@ def test_control_tables_regenerate_from_the_committed_runs(tmp_path, protocol, f
 
 @pytest.mark.slow
 def test_prediction_tables_regenerate_from_the_committed_metrics(tmp_path):
-    """The converged table (prediction_15/round4: summaries and the time ratios) and the
-    across-γ table (prediction/), each from its committed metrics.csv and cost.csv."""
-    round4 = RESULTS / "prediction_15" / "round4"
+    """The converged table (archive/prediction_converged/round4: summaries and the time ratios) and the
+    across-γ table (archive/prediction_across_gamma/), each from its committed metrics.csv and cost.csv."""
+    round4 = RESULTS / "archive" / "prediction_converged" / "round4"
     prediction(["--models", "", "--no-floor", "--merge", str(round4 / "metrics.csv"),
                 "--out", str(tmp_path / "r4")])  # fmt: skip
     for name in ("summary.md", "summary_detail.md", "curves.csv"):
@@ -63,7 +63,7 @@ def test_prediction_tables_regenerate_from_the_committed_metrics(tmp_path):
     cost(["--costs", str(round4 / "cost.csv"), "--summary", str(round4 / "summary.csv"),
           "--out", str(tmp_path / "r4")])  # fmt: skip
     assert (tmp_path / "r4" / "time.csv").read_bytes() == (round4 / "time.csv").read_bytes()
-    across = RESULTS / "prediction"
+    across = RESULTS / "archive" / "prediction_across_gamma"
     prediction(["--protocol", "across_gamma", "--models", "", "--merge",
                 str(across / "metrics.csv"), "--out", str(tmp_path / "across")])  # fmt: skip
     assert (tmp_path / "across" / "summary.md").read_bytes() == (across / "summary.md").read_bytes()

@@ -14,7 +14,7 @@ the critic's mean V̂_0, the mean correction, the fraction of transitions where 
 its mean absolute size, the mean standard error, and the mean β at M and at 4.
 
     python -m benchmarks.control.correction --runs results/control/short/runs \
-        --methods gmve_shrink --out docs/results/archive/control_13/round5
+        --methods gmve_shrink --out docs/results/archive/control_steve/round5
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ kernels, overhead-bound) slows more than a wide field (a few large matrix produc
 512 × 3 field measured 3.3× the flow's seconds beside other work where this estimate gives 5.4×.
 
     python -m benchmarks.prediction.cost --out results/prediction/cost
-    python -m benchmarks.prediction.cost --costs docs/results/prediction_15/round4/cost.csv \
+    python -m benchmarks.prediction.cost --costs docs/results/archive/prediction_converged/round4/cost.csv \
         --summary results/prediction/converged/summary.csv   # reuse measured costs
     python -m benchmarks.prediction.cost --smoke
 """

@@ -14,7 +14,7 @@ written per model to ``horizon.csv`` with the whole curve (``rbar_mse`` at every
 says the error is not a horizon error; γ_eff < γ says the values are those of a shorter one.
 
     python -m benchmarks.prediction.horizon \\
-        --metrics docs/results/prediction_15/round4/metrics.csv --out results/prediction/horizon
+        --metrics docs/results/archive/prediction_converged/round4/metrics.csv --out results/prediction/horizon
 
 The defaults are the converged protocol's (its envs, γ = 0.99, 32 starts, 512 samples, the
 cached policies). ``--smoke``: the metrics come from the quality benchmark's smoke protocol (its

@@ -1,5 +1,5 @@
 # The protocol of the archived ablation tables (docs/results/archive/control_short,
-# control_13, control_oracle, control_oracle2; read on docs/ablations.md), superseded by
+# control_steve, control_oracle, control_oracle2; read on docs/ablations.md), superseded by
 # the evidence protocol: 3 seeds, 6,000 steps on Pendulum, 4,000 on the other envs with the
 # gamma-model's schedule halved, and a Pendulum sweep.
 description: >-

@@ -1,5 +1,5 @@
 # The default: the table of docs/results/prediction.md ("Gamma = 0.99, trained to
-# convergence"); the committed runs are in docs/results/prediction_15/round4/, where each
+# convergence"); the committed runs are in docs/results/archive/prediction_converged/round4/, where each
 # env and model ran as a command of its own and a merge joined them.
 description: >-
   the spline flow and the 256 x 3 flow-matching field with 2 midpoint steps at gamma = 0.99

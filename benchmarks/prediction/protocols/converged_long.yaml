@@ -1,5 +1,5 @@
 # docs/results/prediction.md, "the same, twice the update cap": the 2-step field is still
-# improving at 10,000 updates on Pendulum (docs/results/prediction_15/round4/).
+# improving at 10,000 updates on Pendulum (docs/results/archive/prediction_converged/round4/).
 description: >-
   the converged protocol on Pendulum for the 2-step 256 x 3 field with a 20,000-update cap
   and the 10,000-update run's discount schedule, without the floor (the converged run has it)
