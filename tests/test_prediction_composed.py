@@ -52,3 +52,54 @@ def test_policy_store_is_read_first_and_checks_its_frames(tmp_path):
         assert torch.equal(data[key], data2[key])
     with pytest.raises(ValueError, match="trained for 300 frames, not the 600"):
         load_policy("pendulum", tmp_path / "nowhere", 600, True, store)
+
+
+def test_goal_monitor_is_zero_for_exact_samples_and_positive_otherwise():
+    """``goal_rel`` on the validation starts: the truth's own samples score exactly 0; samples
+    of other starts (a wrong model) score > 0."""
+    import argparse
+
+    from benchmarks.prediction.cells import scored_model, validation_metrics
+    from benchmarks.prediction.models import support_model
+    from benchmarks.prediction.truth import EmpiricalOccupancy, prediction_reward
+    from benchmarks.transfer.rewards import reward_family
+    from torchrl_gamma import ClampedGammaModel
+    from torchrl_gamma.envs import make_env
+
+    torch.manual_seed(0)
+    env = make_env("pendulum", seed=0)
+    data = env.rollout(40)
+    actor = _random_actor()
+    obs, act = data["observation"][:4], data["action"][:4]
+    truth = data["next", "observation"][:32].reshape(4, 8, 3).numpy()
+    inputs = dict(actor=actor, val_obs=obs, val_act=act, val_truth=truth)
+    goals = reward_family("pendulum", 3, seed=1)
+    evaluate = validation_metrics(inputs, prediction_reward("pendulum"), 0.9, 0, goals)
+    assert evaluate(EmpiricalOccupancy(truth))["goal_rel"] == 0.0
+    assert evaluate(EmpiricalOccupancy(truth[::-1].copy()))["goal_rel"] > 0
+    assert "goal_rel" not in validation_metrics(inputs, prediction_reward("pendulum"), 0.9, 0)(
+        EmpiricalOccupancy(truth)
+    )
+    from torchrl_gamma import GaussianGammaModel
+
+    model = GaussianGammaModel(3, 1, hidden_sizes=(8,))
+    on = scored_model(model, "pendulum", argparse.Namespace(support=True), data)
+    assert isinstance(on, ClampedGammaModel)
+    assert torch.equal(on.high, support_model(model, "pendulum", data).high)
+    assert scored_model(model, "pendulum", argparse.Namespace(support=False), data) is model
+
+
+def _random_actor():
+    from tensordict.nn import TensorDictModule
+
+    return TensorDictModule(
+        lambda o: torch.zeros(*o.shape[:-1], 1), in_keys=["observation"], out_keys=["action"]
+    )
+
+
+def test_goal_monitor_refuses_the_held_out_seed(tmp_path):
+    from benchmarks.prediction import quality
+
+    with pytest.raises(SystemExit, match="held-out goals"):
+        quality.main(["--smoke", "--monitor", "goal_rel", "--val-goal-seed", "0",
+                      "--out", str(tmp_path)])  # fmt: skip

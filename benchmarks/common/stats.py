@@ -19,8 +19,10 @@ __all__ = [
     "bootstrap_ci",
     "improvement_probability",
     "iqm_ci",
+    "paired_ratio_ci",
     "probability_of_improvement_ci",
     "steps_to_threshold",
+    "verdict",
 ]
 
 REPS = 2000  # bootstrap replications: 95 % bounds to ~0.01 of a seed-spread unit
@@ -184,3 +186,48 @@ def steps_to_threshold(frames, returns, threshold: float) -> np.ndarray:
     hit = returns >= threshold
     first = np.argmax(hit, axis=-1)
     return np.where(hit.any(-1), frames[first], np.inf)
+
+
+def paired_ratio_ci(a, b, num_resamples: int = REPS, level: float = 0.95, seed: int = 0):
+    r"""The median ratio of two methods' positive errors ``a [U]`` and ``b [U]`` on the same U
+    units (starts, or rewards), with a percentile-bootstrap interval over the units, and how
+    many units ``a`` is lower on.
+
+    .. math:: \hat\rho = \exp \operatorname{median}_u \log(a_u / b_u)
+
+    Units where either error is not finite are left out. Returns ``(ratio, lo, hi, lower,
+    units)``; :func:`verdict` reads the interval.
+
+    Example:
+        >>> ratio, lo, hi, lower, units = paired_ratio_ci([1.0, 2.0, 3.0, 4.0], [2.0] * 4)
+        >>> round(ratio, 3), lower, units
+        (1.225, 1, 4)
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"need two [units] arrays of one shape, got {a.shape} and {b.shape}")
+    keep = np.isfinite(a) & np.isfinite(b) & (a > 0) & (b > 0)
+    d = np.log(a[keep] / b[keep])
+    if d.size == 0:
+        return (float("nan"),) * 3 + (0, 0)
+    rng = np.random.default_rng(seed)
+    boot = np.median(d[rng.integers(0, d.size, (num_resamples, d.size))], axis=1)
+    lo, hi = np.percentile(boot, [50 * (1 - level), 50 * (1 + level)])
+    lower = int((a[keep] < b[keep]).sum())
+    return float(np.exp(np.median(d))), float(np.exp(lo)), float(np.exp(hi)), lower, int(d.size)
+
+
+def verdict(lo: float, hi: float) -> str:
+    """The word a page uses for an error ratio's interval ``[lo, hi]`` (first method over
+    second): ``"lower"`` when the whole interval is below 1, ``"higher"`` when above, else
+    ``"tie"``.
+
+    Example:
+        >>> verdict(0.5, 0.9), verdict(0.9, 1.1), verdict(1.2, 3.0)
+        ('lower', 'tie', 'higher')
+    """
+    if hi < 1:
+        return "lower"
+    if lo > 1:
+        return "higher"
+    return "tie"

@@ -11,6 +11,7 @@ import argparse
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from benchmarks.prediction.convergence import Plateau
@@ -20,6 +21,7 @@ from benchmarks.prediction.models import (
     VARIANTS,
     family,
     is_flow_matching,
+    support_model,
     train_gamma_model,
 )
 from benchmarks.prediction.truth import (
@@ -31,6 +33,8 @@ from benchmarks.prediction.truth import (
     prediction_reward,
     start_order,
 )
+from benchmarks.transfer.rewards import reward_family
+from benchmarks.transfer.values import relative_mse, true_values
 from torchrl_gamma import ComposedGammaModel
 
 
@@ -111,19 +115,38 @@ def floor_cell(env, gamma, args) -> list[dict]:
     return rows
 
 
-def validation_metrics(inputs, reward, gamma, seed) -> Callable:
+def validation_metrics(inputs, reward, gamma, seed, goals=None, project=None) -> Callable:
     """``model -> {emd, value_mse, value_rel}`` on the cell's validation starts (the
-    convergence curve; under a forked RNG, so evaluating does not change training)."""
+    convergence curve; under a forked RNG, so evaluating does not change training). With
+    ``goals`` (a reward family, :func:`~benchmarks.transfer.rewards.reward_family`, of goals
+    disjoint from the held-out ones) also ``goal_rel``: the median over its goal rewards of the
+    relative MSE of Q at the validation starts. ``project`` (model -> model): what is scored,
+    e.g. :func:`~benchmarks.prediction.models.support_model`."""
+    truth_q = None
+    if goals is not None:
+        truth_q = true_values(goals, inputs["actor"], inputs["val_obs"], inputs["val_act"],
+                              inputs["val_truth"], gamma, seed)[0]  # fmt: skip
 
     def evaluate(model) -> dict:
+        scored = model if project is None else project(model)
         with torch.random.fork_rng(devices=[]):
-            rows, _ = evaluate_gamma_model(
-                model, inputs["val_obs"], inputs["val_act"], inputs["val_truth"], reward,
+            rows, samples = evaluate_gamma_model(
+                scored, inputs["val_obs"], inputs["val_act"], inputs["val_truth"], reward,
                 inputs["actor"], gamma, seed=seed,
             )  # fmt: skip
-        return mean_metrics(rows)
+        metrics = mean_metrics(rows)
+        if truth_q is not None:
+            q_hat = true_values(goals, inputs["actor"], inputs["val_obs"], inputs["val_act"],
+                                samples, gamma, seed)[0]  # fmt: skip
+            metrics["goal_rel"] = float(np.nanmedian(relative_mse(q_hat, truth_q)[1:]))
+        return metrics
 
     return evaluate
+
+
+def scored_model(model, env, args, data):
+    """The model as the benchmark scores it: on the data's support with ``--support``."""
+    return support_model(model, env, data) if getattr(args, "support", False) else model
 
 
 def model_options(args, label: str) -> argparse.Namespace:
@@ -158,8 +181,14 @@ def fit_model(env, gamma, args, inputs, evaluate: Callable | None = None) -> tup
     if evaluate is not None:
         converge = dict(evaluate=evaluate, eval_every=args.eval_every, rule=None)
     elif args.converge:
+        goals = None
+        if args.monitor == "goal_rel":
+            goals = reward_family(env, args.val_goals, args.val_goal_seed)
+        project = (lambda m: scored_model(m, env, args, data)) if args.support else None
         converge = dict(
-            evaluate=validation_metrics(inputs, prediction_reward(env), gamma, args.seed),
+            evaluate=validation_metrics(
+                inputs, prediction_reward(env), gamma, args.seed, goals, project
+            ),  # fmt: skip
             eval_every=args.eval_every,
             rule=Plateau(patience=args.patience, min_rel=args.min_rel),
             monitor=args.monitor,
@@ -190,6 +219,7 @@ def run_model(env, gamma, args, loaded) -> dict:
             path.parent.mkdir(parents=True, exist_ok=True)
             torch.save(model, path)
     model.eval()
+    model = scored_model(model, env, args, inputs["data"])
     per_start, samples = evaluate_gamma_model(
         model, obs, act, inputs["truth"], reward, actor, gamma, seed=args.seed
     )
@@ -232,9 +262,10 @@ def run_composed(env, gamma, args, source_gamma, source_rows) -> dict:
     actor, obs, act = (inputs[k] for k in ("actor", "obs", "act"))
     base = torch.load(model_path(args, env, source_gamma), weights_only=False)
     base.eval()
-    model = ComposedGammaModel(
-        base, actor, model_gamma=source_gamma, gamma=gamma, tail_weight=args.compose_tail
-    )
+    model = ComposedGammaModel(  # with --support, every rollout step kept on the support
+        scored_model(base, env, args, inputs["data"]), actor, model_gamma=source_gamma,
+        gamma=gamma, tail_weight=args.compose_tail,
+    )  # fmt: skip
     per_start, samples = evaluate_gamma_model(
         model, obs, act, inputs["truth"], prediction_reward(env), actor, gamma, seed=args.seed
     )

@@ -109,6 +109,7 @@ KEYS = (
     "eval_every", "patience", "min_rel", "monitor", "val_starts", "fm_hidden", "fm_steps",
     "fm_method", "fm_frequencies", "save_models", "starts", "samples", "grid", "map_samples",
     "map_rollouts", "policy_frames", "floor", "seed", "tiny", "compose_from", "compose_tail",
+    "val_goals", "val_goal_seed", "support",
 )  # fmt: skip
 
 
@@ -182,7 +183,23 @@ def parser_for(protocol: dict) -> argparse.ArgumentParser:
     conv.add_argument("--eval-every", type=int, default=500)
     conv.add_argument("--patience", type=int, default=4)
     conv.add_argument("--min-rel", type=float, default=0.02, help="relative improvement needed")
-    conv.add_argument("--monitor", choices=("emd", "value_rel"), default="emd")
+    conv.add_argument(
+        "--monitor",
+        choices=("emd", "value_rel", "goal_rel"),
+        default="emd",
+        help="the validation metric the rule watches; goal_rel: the median relative value MSE "
+        "of --val-goals goal rewards drawn with --val-goal-seed (not the reward transfer "
+        "benchmark's held-out seed 0)",
+    )
+    conv.add_argument("--val-goals", type=int, default=16)
+    conv.add_argument("--val-goal-seed", type=int, default=1)
+    parser.add_argument(
+        "--support",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="score every model (and compose it) with its samples projected onto the data's "
+        "support: angle pairs on the unit circle, each coordinate in the buffer's range",
+    )
     conv.add_argument("--val-starts", type=int, default=8, help="validation start pairs")
     fm = parser.add_argument_group("flow matching (fm_* models)")
     fm.add_argument("--fm-hidden", default="", help="field MLP widths, e.g. 512,512,512")
@@ -252,7 +269,8 @@ def model_config(args, labels, loaded) -> dict:
             config[options.label] = dict(loaded=loaded[options.family])
             continue
         spec = MODELS[options.family]
-        keys = ("steps", "tau", "tau_end", "curriculum_steps", "monitor")
+        keys = ("steps", "tau", "tau_end", "curriculum_steps", "converge", "monitor", "patience",
+                "support")  # fmt: skip
         if options.family.startswith("fm_"):
             keys += ("fm_hidden", "fm_steps", "fm_method", "fm_frequencies")
         own = {f.name: getattr(spec, f.name) for f in fields(spec) if f.name != "build"}
@@ -308,6 +326,11 @@ def main(argv=None):
     for env in envs:
         if env not in PLOT_COORDS:
             raise SystemExit(f"env {env!r} not supported here; choose from {sorted(PLOT_COORDS)}")
+    if args.monitor == "goal_rel" and args.val_goal_seed == 0:
+        raise SystemExit(
+            "--val-goal-seed 0 draws the reward transfer benchmark's held-out goals: a rule "
+            "may not choose on them; pick another seed"
+        )
     if args.compose_from is not None:
         targets = [g for g in args.gamma_list if g > args.compose_from]
         if args.compose_from not in args.gamma_list or not targets:

@@ -18,7 +18,7 @@ import torch
 from torchrl.modules import MLP
 
 from benchmarks.common.files import read_json, write_text_atomic
-from benchmarks.prediction.cells import cell_inputs, fit_model, model_options
+from benchmarks.prediction.cells import cell_inputs, fit_model, model_options, scored_model
 from benchmarks.transfer.critics import GroupedMLP, fit_q, seconds_per_update
 from benchmarks.transfer.rewards import reward_family
 from benchmarks.transfer.values import relative_mse, true_values
@@ -131,6 +131,7 @@ def evaluate_gamma_model(env, gamma, label, pargs, args, source_gamma=None) -> d
     model_file = _path(args, "models", f"{env}_g{trained_gamma}_{label}.pt")
     model = torch.load(model_file, weights_only=False)
     model.eval()
+    model = scored_model(model, env, model_options(pargs, label), inputs["data"])
     composition = {}
     if source_gamma is not None:
         horizon = horizon_for_tail(source_gamma, gamma, args.compose_tail)
