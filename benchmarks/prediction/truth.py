@@ -20,10 +20,12 @@ from torchrl_gamma.validation import monte_carlo_occupancy
 
 
 # ------------------------------------------------------------------------------ policy
-def policy_config(env: str, frames: int, run_dir: Path, tiny: bool):
-    """The SAC recipe's configuration of the policy (``tiny``: the smoke protocol's)."""
+def policy_config(env: str, frames: int, run_dir: Path, tiny: bool, env_name: str | None = None):
+    """The SAC recipe's configuration of the policy (``tiny``: the smoke protocol's), on the
+    registered env ``env_name`` (e.g. ``env`` with a goal reward) with ``env``'s settings."""
     overrides = [
         f"env={env}",
+        *([f"env.name={env_name}"] if env_name else []),
         f"collector.total_frames={frames}",
         "logger.backend=csv",
         f"logger.eval_every={max(frames // 4, 1)}",
@@ -40,7 +42,14 @@ def policy_config(env: str, frames: int, run_dir: Path, tiny: bool):
     return recipe_config("sac", overrides)
 
 
-def load_policy(env: str, policy_dir: Path, frames: int, tiny: bool, store: Path | None = None):
+def load_policy(
+    env: str,
+    policy_dir: Path,
+    frames: int,
+    tiny: bool,
+    store: Path | None = None,
+    env_name: str | None = None,
+):
     """The SAC recipe's actor and replay buffer for ``env``.
 
     With ``store``: read from ``store/<env>.pt`` when that file exists (the committed policy:
@@ -48,6 +57,8 @@ def load_policy(env: str, policy_dir: Path, frames: int, tiny: bool, store: Path
     cannot change what the benchmarks evaluate); otherwise trained into ``policy_dir`` (or read
     from its checkpoint) and written there. Without: the checkpoint in ``policy_dir``, trained
     if absent.
+
+    ``env_name``: the registered env the recipe trains on (``env``'s settings, its own reward).
 
     Returns ``(actor, transitions TensorDict, policy id)``; the id hashes the actor's weights
     and keys the ground-truth cache.
@@ -57,7 +68,7 @@ def load_policy(env: str, policy_dir: Path, frames: int, tiny: bool, store: Path
     from recipes.sac_gmve import train
     from torchrl_gamma.recipes.builders import build_parts
 
-    cfg = policy_config(env, frames, policy_dir, tiny)
+    cfg = policy_config(env, frames, policy_dir, tiny, env_name)
     stored = None if store is None else Path(store) / f"{env}.pt"
     if stored is not None and stored.is_file():
         saved = torch.load(stored, weights_only=False)
@@ -67,7 +78,7 @@ def load_policy(env: str, policy_dir: Path, frames: int, tiny: bool, store: Path
                 f"{frames} asked for: pass the store's --policy-frames, or another store"
             )
         cfg.network = saved["network"]
-        parts = build_parts(cfg, make_env(env), torch.device("cpu"))
+        parts = build_parts(cfg, make_env(env_name or env), torch.device("cpu"))
         parts.actor.load_state_dict(saved["actor"])
         return parts.actor, TensorDict(saved["data"], batch_size=[saved["size"]]), _digest(parts)
     ckpt = policy_dir / "checkpoints" / "last.pt"
@@ -83,7 +94,7 @@ def load_policy(env: str, policy_dir: Path, frames: int, tiny: bool, store: Path
     state = torch.load(ckpt, weights_only=False)
     saved = state["fingerprint"]
     cfg.network = saved["network"]  # build the networks the checkpoint holds
-    parts = build_parts(cfg, make_env(env), torch.device("cpu"))
+    parts = build_parts(cfg, make_env(env_name or env), torch.device("cpu"))
     parts.sac_loss.load_state_dict(state["sac_loss"])
     rb = ReplayBuffer(storage=LazyTensorStorage(saved["replay_buffer"]["size"]))
     rb.load_state_dict(state["replay_buffer"])
