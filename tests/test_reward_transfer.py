@@ -255,3 +255,19 @@ def test_reward_transfer_scores_composed_gamma_models(tmp_path, one_ray_instance
         assert float(composed["tail_weight"]) <= 0.01
         assert composed["model"].endswith("@from0.5") and float(composed["median_rel_mse"]) >= 0
     assert ("0.5", "gamma_model_fm_composed") not in rows  # nothing composes to its own γ
+
+
+def test_reward_transfer_scores_extra_models_and_their_support_variants(tmp_path,
+                                                                       one_ray_instance):  # fmt: skip
+    out = tmp_path / "out"
+    argv = ["--smoke", "--gammas", "0.5,0.7", "--compose-from", "0.5", "--no-multihead",
+            "--also-support", "--extra-models", "gamma_model_fm_again=fm_td2"]  # fmt: skip
+    reward_transfer.main([*argv, "--out", str(out)])
+    rows = {(r["gamma"], r["method"]): r for r in csv.DictReader(open(out / "table.csv"))}
+    for method in ("gamma_model_fm", "gamma_model_fm_again", "gamma_model_fm_composed"):
+        plain, support = rows[("0.7", method)], rows[("0.7", f"{method}_support")]
+        assert support["train_s"] == plain["train_s"]  # the same model, scored on the support
+        assert support["model"] == plain["model"] + "+support"
+    with pytest.raises(SystemExit, match="method=label pairs"):
+        reward_transfer.main(["--smoke", "--extra-models", "gamma_model_fm=fm_td2",
+                              "--out", str(out)])  # fmt: skip

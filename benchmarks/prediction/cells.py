@@ -201,49 +201,65 @@ def fit_model(env, gamma, args, inputs, evaluate: Callable | None = None) -> tup
     )  # fmt: skip
 
 
+SUPPORT = "+support"  # the label suffix of a model scored on the data's support
+
+
+def _scored(model, env, gamma, inputs, args, label, fields, on_support=None) -> dict:
+    """``model``'s per-start rows (tagged ``label`` and ``fields``) and samples on the cell's
+    reported starts; with ``--also-support``, under ``variants`` the same for ``on_support``
+    (default: ``model`` on the data's support; label ``<label>+support``)."""
+    obs, act, truth = inputs["obs"], inputs["act"], inputs["truth"]
+    reward, actor = prediction_reward(env), inputs["actor"]
+
+    def score(m, name):
+        rows, samples = evaluate_gamma_model(m, obs, act, truth, reward, actor, gamma, args.seed)
+        for r in rows:
+            r.update(env=env, gamma=gamma, model=name, **fields)
+        means = mean_metrics(rows)
+        print(f"  {env:9s} γ={gamma:<5} {name:13s} EMD {means['emd']:7.3f}  "
+              f"value MSE {means['value_mse']:10.3f}", flush=True)  # fmt: skip
+        return dict(rows=rows, samples=samples)
+
+    out = dict(score(model, label), truth=truth[:3], obs=obs[:3].numpy(), curve=[])
+    if getattr(args, "also_support", False):
+        out["variants"] = {
+            SUPPORT: score(support_model(model, env, inputs["data"]), label + SUPPORT)
+        }
+    return out
+
+
 def run_model(env, gamma, args, loaded) -> dict:
     """A Ray task: train (or load) one γ-model (``args`` from :func:`model_options`) at one
     (env, γ) and evaluate it on the cell's cached ground truth; returns its per-start rows,
-    samples, value map (Pendulum) and, with ``--converge``, its validation curve.
-    ``--save-models`` writes the trained module."""
+    samples, value map (Pendulum), with ``--converge`` its validation curve and with
+    ``--also-support`` its scores on the data's support (``variants``). ``--save-models``
+    writes the trained module."""
     inputs = cell_inputs(env, gamma, args)
-    actor, obs, act = (inputs[k] for k in ("actor", "obs", "act"))
-    reward = prediction_reward(env)
     curve, info = [], dict(steps=0, best_step=0, seconds=0.0)
     if args.family in loaded:
         model = torch.load(loaded[args.family], weights_only=False)
     else:
         model, curve, info = fit_model(env, gamma, args, inputs)
+        print(f"  {env:9s} γ={gamma:<5} {args.label}: trained {info['seconds']:5.0f} s, "
+              f"{info['steps']} updates (best {info['best_step']})", flush=True)  # fmt: skip
         if args.save_models:
             path = model_path(args, env, gamma)
             path.parent.mkdir(parents=True, exist_ok=True)
             torch.save(model, path)
     model.eval()
     model = scored_model(model, env, args, inputs["data"])
-    per_start, samples = evaluate_gamma_model(
-        model, obs, act, inputs["truth"], reward, actor, gamma, seed=args.seed
-    )
     label = args.label
-    for r in per_start:
-        r.update(
-            env=env, gamma=gamma, model=label, train_steps=info["best_step"],
-            train_seconds=info["seconds"], stop_steps=info["steps"],
-        )  # fmt: skip
+    fields = dict(train_steps=info["best_step"], train_seconds=info["seconds"],
+                  stop_steps=info["steps"])  # fmt: skip
+    out = _scored(model, env, gamma, inputs, args, label, fields)
     for point in curve:
         point.update(env=env, gamma=gamma, model=label)
-    means = mean_metrics(per_start)
-    print(
-        f"  {env:9s} γ={gamma:<5} {label:13s} EMD {means['emd']:7.3f}  "
-        f"value MSE {means['value_mse']:10.3f}  "
-        f"train {info['seconds']:5.0f} s, {info['steps']} updates (best {info['best_step']})",
-        flush=True,
-    )
-    out = dict(
-        rows=per_start, samples=samples, truth=inputs["truth"][:3], obs=obs[:3].numpy(),
-        curve=curve,
-    )  # fmt: skip
+    out["curve"] = curve
     if has_value_map(env, gamma, args):
-        out["value_map"] = value_map(env, [(label, model)], actor, reward, gamma, *_map_args(args))
+        reward = prediction_reward(env)
+        out["value_map"] = value_map(
+            env, [(label, model)], inputs["actor"], reward, gamma, *_map_args(args)
+        )
     return out
 
 
@@ -257,33 +273,30 @@ def run_composed(env, gamma, args, source_gamma, source_rows) -> dict:
     saved file) composed to the cell's γ by Theorem 1 (:class:`~torchrl_gamma.ComposedGammaModel`,
     H the smallest rollout whose tail weight is at most ``--compose-tail``) and scored on the
     cell's ground truth like a trained model; charged the source model's training
-    (``source_rows``: its per-start rows)."""
+    (``source_rows``: its per-start rows). Its support variant keeps every rollout step on
+    the data's support."""
     inputs = cell_inputs(env, gamma, args)
-    actor, obs, act = (inputs[k] for k in ("actor", "obs", "act"))
     base = torch.load(model_path(args, env, source_gamma), weights_only=False)
     base.eval()
-    model = ComposedGammaModel(  # with --support, every rollout step kept on the support
-        scored_model(base, env, args, inputs["data"]), actor, model_gamma=source_gamma,
-        gamma=gamma, tail_weight=args.compose_tail,
-    )  # fmt: skip
-    per_start, samples = evaluate_gamma_model(
-        model, obs, act, inputs["truth"], prediction_reward(env), actor, gamma, seed=args.seed
-    )
-    label, first = composed_label(args.label, source_gamma), source_rows[0]
-    for r in per_start:
-        r.update(
-            env=env, gamma=gamma, model=label, train_steps=first["train_steps"],
-            train_seconds=first["train_seconds"], stop_steps=first["stop_steps"],
-            horizon=model.horizon, tail_weight=float(model.tail_weight),
+    base = scored_model(base, env, args, inputs["data"])
+
+    def composed(model):
+        return ComposedGammaModel(
+            model, inputs["actor"], model_gamma=source_gamma, gamma=gamma,
+            tail_weight=args.compose_tail,
         )  # fmt: skip
-    means = mean_metrics(per_start)
-    print(
-        f"  {env:9s} γ={gamma:<5} {label:13s} EMD {means['emd']:7.3f}  "
-        f"value MSE {means['value_mse']:10.3f}  (H = {model.horizon})",
-        flush=True,
-    )
-    return dict(rows=per_start, samples=samples, truth=inputs["truth"][:3], obs=obs[:3].numpy(),
-                curve=[])  # fmt: skip
+
+    model, first = composed(base), source_rows[0]
+    fields = dict(
+        train_steps=first["train_steps"], train_seconds=first["train_seconds"],
+        stop_steps=first["stop_steps"], horizon=model.horizon,
+        tail_weight=float(model.tail_weight),
+    )  # fmt: skip
+    label = composed_label(args.label, source_gamma)
+    on_support = None  # the projection at every rollout step, not only on the last
+    if getattr(args, "also_support", False):
+        on_support = composed(support_model(base, env, inputs["data"]))
+    return _scored(model, env, gamma, inputs, args, label, fields, on_support)
 
 
 def merge_cells(cells, results: dict, labels) -> dict:

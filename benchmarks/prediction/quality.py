@@ -74,6 +74,7 @@ from benchmarks.common.meta import write_meta  # noqa: E402
 from benchmarks.common.protocols import protocol_from_argv, protocol_names  # noqa: E402
 from benchmarks.common.runner import add_runner_arguments, ray_session, run_tasks  # noqa: E402
 from benchmarks.prediction.cells import (  # noqa: E402
+    SUPPORT,
     composed_label,
     floor_cell,
     get_policy,
@@ -109,7 +110,7 @@ KEYS = (
     "eval_every", "patience", "min_rel", "monitor", "val_starts", "fm_hidden", "fm_steps",
     "fm_method", "fm_frequencies", "save_models", "starts", "samples", "grid", "map_samples",
     "map_rollouts", "policy_frames", "floor", "seed", "tiny", "compose_from", "compose_tail",
-    "val_goals", "val_goal_seed", "support",
+    "val_goals", "val_goal_seed", "support", "also_support",
 )  # fmt: skip
 
 
@@ -193,6 +194,13 @@ def parser_for(protocol: dict) -> argparse.ArgumentParser:
     )
     conv.add_argument("--val-goals", type=int, default=16)
     conv.add_argument("--val-goal-seed", type=int, default=1)
+    parser.add_argument(
+        "--also-support",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="also score every model (and composed model) on the data's support, as "
+        "<model>+support, from the same trained model",
+    )
     parser.add_argument(
         "--support",
         action=argparse.BooleanOptionalAction,
@@ -295,6 +303,10 @@ def run_cells(cells, runs: dict, loaded: dict, args) -> tuple[dict, list]:
                  for label, options in runs.items()]  # fmt: skip
         for t, r in run_tasks(run_composed, tasks):
             results[(*t[:2], composed_label(t[2].label, source))] = r
+        for (env, gamma, label), r in list(results.items()):
+            for suffix, variant in r.pop("variants", {}).items():
+                results[(env, gamma, label + suffix)] = dict(r, **variant, curve=[])
+                results[(env, gamma, label + suffix)].pop("value_map", None)
         floor_tasks = [(*cell, args) for cell in cells] if args.floor else []
         floors = [r for _, rs in run_tasks(floor_cell, floor_tasks) for r in rs]
     return results, floors
@@ -356,10 +368,12 @@ def main(argv=None):
     composed = [composed_label(label, args.compose_from) for label in runs] * (
         args.compose_from is not None
     )
-    by_cell = merge_cells(cells, results, [*runs, *composed]) if runs else {}
+    labels_here = [*runs, *composed]
+    labels_here += [label + SUPPORT for label in labels_here] * args.also_support
+    by_cell = merge_cells(cells, results, labels_here) if runs else {}
     rows = [r for c in by_cell.values() for r in c["rows"]] + floors
     curve = [p for result in results.values() for p in result["curve"]]
-    here = [*runs, *composed]  # the models with samples (plots of samples show these)
+    here = labels_here  # the models with samples (plots of samples show these)
     for path in args.merge:
         before = {(r["env"], float(r["gamma"]), r["model"]) for r in rows}
         rows = merge_rows(rows, Path(path))

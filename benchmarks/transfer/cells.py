@@ -18,7 +18,14 @@ import torch
 from torchrl.modules import MLP
 
 from benchmarks.common.files import read_json, write_text_atomic
-from benchmarks.prediction.cells import cell_inputs, fit_model, model_options, scored_model
+from benchmarks.prediction.cells import (
+    SUPPORT,
+    cell_inputs,
+    fit_model,
+    model_options,
+    scored_model,
+)
+from benchmarks.prediction.models import support_model
 from benchmarks.transfer.critics import GroupedMLP, fit_q, seconds_per_update
 from benchmarks.transfer.rewards import reward_family
 from benchmarks.transfer.values import relative_mse, true_values
@@ -58,12 +65,13 @@ def composed_label(label: str, source_gamma: float) -> str:
     return f"{label}@from{source_gamma}"
 
 
-def _evaluation_path(env, gamma, label, args, source_gamma=None) -> Path:
+def _evaluation_path(env, gamma, label, args, source_gamma=None, support=False) -> Path:
     """Where :func:`evaluate_gamma_model` writes the γ-model ``label``'s values (composed from
-    the model of discount ``source_gamma`` when given)."""
+    the model of discount ``source_gamma`` when given; on the data's support with
+    ``support``)."""
     if source_gamma is not None:
         label = composed_label(label, source_gamma)
-    return _path(args, "cells", f"{env}_g{gamma}_{label}.json")
+    return _path(args, "cells", f"{env}_g{gamma}_{label}{SUPPORT * support}.json")
 
 
 def prepare_cell(env, gamma, pargs) -> None:
@@ -87,8 +95,10 @@ def train_gamma_model(env, gamma, label, pargs, args, composed_to=()) -> dict:
     info_path = _path(args, "models", f"{env}_g{gamma}_{label}.json")
     model_file = info_path.with_suffix(".pt")
     found = read_json(info_path)
-    evaluations = [_evaluation_path(env, gamma, label, args)]
-    evaluations += [_evaluation_path(env, g, label, args, gamma) for g in composed_to]
+    supports = (False, True) if getattr(args, "also_support", False) else (False,)
+    evaluations = [_evaluation_path(env, gamma, label, args, None, s) for s in supports]
+    evaluations += [_evaluation_path(env, g, label, args, gamma, s)
+                    for g in composed_to for s in supports]  # fmt: skip
     evaluated = all(path.exists() for path in evaluations)
     if found is not None and (model_file.exists() or evaluated):
         return found
@@ -112,15 +122,16 @@ def train_gamma_model(env, gamma, label, pargs, args, composed_to=()) -> dict:
     return result
 
 
-def evaluate_gamma_model(env, gamma, label, pargs, args, source_gamma=None) -> dict:
+def evaluate_gamma_model(env, gamma, label, pargs, args, source_gamma=None, support=False) -> dict:
     """A Ray task: the saved γ-model's values for all 1 + K rewards at the reported starts
     (:class:`~torchrl_gamma.GammaModelValue`, one sampling pass), their relative MSE against
     the Monte-Carlo truth, and the seconds one pass takes for all rewards and for one.
 
     With ``source_gamma`` < γ: the model of discount ``source_gamma`` composed to the cell's γ
     (Theorem 1, no value network: the tail beyond H on the last step, H the smallest with
-    w_H <= ``args.compose_tail``), scored against the cell's truth."""
-    path = _evaluation_path(env, gamma, label, args, source_gamma)
+    w_H <= ``args.compose_tail``), scored against the cell's truth. ``support``: the model's
+    samples (every rollout step's) projected onto the data's support."""
+    path = _evaluation_path(env, gamma, label, args, source_gamma, support)
     if (found := read_json(path)) is not None:
         return found
     torch.set_num_threads(1)
@@ -132,6 +143,8 @@ def evaluate_gamma_model(env, gamma, label, pargs, args, source_gamma=None) -> d
     model = torch.load(model_file, weights_only=False)
     model.eval()
     model = scored_model(model, env, model_options(pargs, label), inputs["data"])
+    if support:
+        model = support_model(model, env, inputs["data"])
     composition = {}
     if source_gamma is not None:
         horizon = horizon_for_tail(source_gamma, gamma, args.compose_tail)

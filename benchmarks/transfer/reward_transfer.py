@@ -69,7 +69,7 @@ KEYS = (
     "envs", "gammas", "fm_model", "flow_model", "budget_model", "prediction_protocol",
     "num_goals", "goal_seed", "model_samples", "eval_repeats", "ks", "multihead",
     "critic_hidden", "critic_batch", "critic_lr", "critic_tau", "critic_max_updates",
-    "critic_chunk", "seed", "compose_from", "compose_tail",
+    "critic_chunk", "seed", "compose_from", "compose_tail", "extra_models", "also_support",
 )  # fmt: skip
 
 
@@ -127,6 +127,16 @@ def parser_for(protocol: dict) -> argparse.ArgumentParser:
     add_runner_arguments(parser)
     parser.add_argument("--out", default=None, help="default results/transfer/<protocol>")
     parser.add_argument("--analyse-only", action="store_true", help="tables from <out>")
+    parser.add_argument(
+        "--extra-models",
+        help="more γ-models as method=label pairs (prediction-benchmark labels), comma list",
+    )
+    parser.add_argument(
+        "--also-support",
+        action=argparse.BooleanOptionalAction,
+        help="also score every γ-model (and composed one) on the data's support, as "
+        "<method>_support, from the same model file",
+    )
     defaults = {k: v for k, v in protocol.items() if k in KEYS}
     parser.set_defaults(**{k: quality.as_flag_value(v) for k, v in defaults.items()})
     return parser
@@ -161,6 +171,14 @@ def main(argv=None):
         raise SystemExit(f"--ks must be integers >= 1, got {args.ks}")
     pargs = prediction_args(args, out)
     labels = {"gamma_model_fm": args.fm_model, "gamma_model_flow": args.flow_model}
+    for item in filter(None, str(args.extra_models or "").split(",")):
+        method, _, label = item.partition("=")
+        if not (method and label) or method in labels:
+            raise SystemExit(
+                f"--extra-models {item!r}: give method=label pairs with new method names, e.g. "
+                "gamma_model_fm_val=fm_td2@w256x3m2g"
+            )
+        labels[method] = label
     cells = [(env, g) for env in envs for g in gammas]
     composed_to = composition_targets(args, gammas)
     write_meta(out, module="benchmarks.transfer.reward_transfer", argv=argv,
@@ -184,10 +202,12 @@ def main(argv=None):
             budget = labels[f"gamma_model_{args.budget_model}"]
             chunks = critic_chunks(1 + args.num_goals, args.critic_chunk)
             # the γ-models' evaluations first: their model files are not kept with the results
-            jobs = [(evaluate_gamma_model, (*cell, label, pargs, args))
-                    for cell in cells for label in labels.values()]  # fmt: skip
-            jobs += [(evaluate_gamma_model, (env, g, label, pargs, args, args.compose_from))
-                     for env in envs for g in composed_to for label in labels.values()]  # fmt: skip
+            supports = (False, True) if args.also_support else (False,)
+            jobs = [(evaluate_gamma_model, (*cell, label, pargs, args, None, s))
+                    for cell in cells for label in labels.values() for s in supports]  # fmt: skip
+            jobs += [(evaluate_gamma_model, (env, g, label, pargs, args, args.compose_from, s))
+                     for env in envs for g in composed_to for label in labels.values()
+                     for s in supports]  # fmt: skip
             for cell in cells:
                 reference = done[("train_gamma_model", *cell, budget)]
                 unit = done[("critic_unit", *cell)]

@@ -8,6 +8,7 @@ import numpy as np
 
 from benchmarks.common.csvio import write_csv
 from benchmarks.common.files import read_json
+from benchmarks.prediction.cells import SUPPORT
 from benchmarks.transfer.cells import composed_label, read_critics
 
 __all__ = ["summary_row", "write_tables"]
@@ -56,6 +57,8 @@ def write_tables(out: Path, cells, labels: dict, args) -> list[dict]:
                  read_json(out / "models" / f"{env}_g{source}_{lab}.json"))
                 for m, lab in labels.items()
             ]  # fmt: skip
+        if getattr(args, "also_support", False):
+            models += [(f"{m}_support", f"{lab}{SUPPORT}", rec) for m, lab, rec in models]
         for method, label, record in models:
             result = read_json(out / "cells" / f"{env}_g{gamma}_{label}.json")
             if result is None or record is None:
