@@ -271,3 +271,23 @@ def test_reward_transfer_scores_extra_models_and_their_support_variants(tmp_path
     with pytest.raises(SystemExit, match="method=label pairs"):
         reward_transfer.main(["--smoke", "--extra-models", "gamma_model_fm=fm_td2",
                               "--out", str(out)])  # fmt: skip
+
+
+def test_reward_transfer_takes_the_prediction_runs_models(tmp_path, one_ray_instance):
+    """--models-from: the prediction run's saved models and training records, not retrained."""
+    from benchmarks.prediction import quality
+
+    pred = tmp_path / "pred"
+    quality.main(["--smoke", "--gammas", "0.5", "--models", "fm_td2,flow_mle", "--save-models",
+                  "--out", str(pred), "--workers", "1"])  # fmt: skip
+    out = tmp_path / "out"
+    reward_transfer.main(["--smoke", "--no-multihead", "--models-from", str(pred),
+                          "--fm-model", "fm_td2", "--out", str(out)])  # fmt: skip
+    metrics = list(csv.DictReader(open(pred / "metrics.csv")))
+    for label in ("fm_td2", "flow_mle"):
+        record = json.loads((out / "models" / f"pendulum_g0.5_{label}.json").read_text())
+        row = next(r for r in metrics if r["model"] == label)
+        assert record["train_s"] == float(row["train_seconds"])
+        assert record["trained_in"] == str(pred)
+        same = (out / "models" / f"pendulum_g0.5_{label}.pt").read_bytes()
+        assert same == (pred / "models" / f"pendulum_g0.5_{label}.pt").read_bytes()

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 from pathlib import Path
 
 import torch
 from torchrl.modules import MLP
 
+from benchmarks.common.csvio import read_rows
 from benchmarks.common.files import read_json, write_text_atomic
 from benchmarks.prediction.cells import (
     SUPPORT,
@@ -102,6 +104,9 @@ def train_gamma_model(env, gamma, label, pargs, args, composed_to=()) -> dict:
     evaluated = all(path.exists() for path in evaluations)
     if found is not None and (model_file.exists() or evaluated):
         return found
+    if found is None and (taken := _from_prediction_run(env, gamma, label, args, model_file)):
+        _write(info_path, taken)
+        return taken
     torch.set_num_threads(1)
     options = model_options(pargs, label)
     model, _, info = fit_model(env, gamma, options, cell_inputs(env, gamma, pargs))
@@ -120,6 +125,26 @@ def train_gamma_model(env, gamma, label, pargs, args, composed_to=()) -> dict:
     result = dict(train_s=info["seconds"], steps=info["steps"], best_step=info["best_step"])
     _write(info_path, result)
     return result
+
+
+def _from_prediction_run(env, gamma, label, args, model_file: Path) -> dict | None:
+    """With ``--models-from DIR`` (a prediction benchmark run with ``--save-models`` on the
+    same policies, starts and training rule): its model file of (env, γ, label) copied to
+    ``model_file`` and the record made from its ``metrics.csv`` (training seconds, updates
+    to the stop, the kept state's updates); ``None`` when that run does not have it."""
+    source = getattr(args, "models_from", None)
+    if not source:
+        return None
+    path = Path(source, "models", f"{env}_g{gamma}_{label}.pt")
+    rows = [r for r in read_rows(Path(source, "metrics.csv")) if r["model"] == label
+            and r["env"] == env and r["gamma"] == gamma] if path.exists() else []  # fmt: skip
+    if not rows:
+        return None
+    model_file.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(path, model_file)
+    first = rows[0]
+    return dict(train_s=first["train_seconds"], steps=int(first["stop_steps"]),
+                best_step=int(first["train_steps"]), trained_in=str(source))  # fmt: skip
 
 
 def evaluate_gamma_model(env, gamma, label, pargs, args, source_gamma=None, support=False) -> dict:

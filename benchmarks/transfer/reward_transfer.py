@@ -132,6 +132,11 @@ def parser_for(protocol: dict) -> argparse.ArgumentParser:
         help="more γ-models as method=label pairs (prediction-benchmark labels), comma list",
     )
     parser.add_argument(
+        "--models-from",
+        help="a prediction benchmark run (--save-models, the same --prediction-protocol): its "
+        "trained γ-models are used instead of training them again",
+    )
+    parser.add_argument(
         "--also-support",
         action=argparse.BooleanOptionalAction,
         help="also score every γ-model (and composed one) on the data's support, as "
