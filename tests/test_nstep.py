@@ -10,7 +10,14 @@ from tests.test_recipes import config
 from torchrl_gamma.envs import make_env
 from torchrl_gamma.recipes.builders import build_parts, make_sac
 from torchrl_gamma.recipes.config import ConfigError, validate_config
-from torchrl_gamma.recipes.nstep import NSTEP_TERMINATED, make_replay_buffer, use_nstep_targets
+from torchrl_gamma.recipes.nstep import (
+    NSTEP_TERMINATED,
+    ONE_STEP_NEXT_OBSERVATION,
+    ONE_STEP_REWARD,
+    make_replay_buffer,
+    use_nstep_targets,
+    use_one_step_pairs,
+)
 
 GAMMA, V = 0.5, 10.0  # value discount, and a constant bootstrap value V(s) = 10
 
@@ -114,9 +121,103 @@ def test_impossible_nstep_settings_fail_before_training(overrides, match):
         validate_config(config("sac", overrides=overrides))
 
 
-def test_nstep_with_gamma_mve_is_refused_with_the_reason():
-    with pytest.raises(ConfigError, match="needs value_target=td0"):
-        validate_config(config("sac_gmve", overrides=["optim.nstep=3"]))
+def test_one_step_pairs_stay_beside_the_windows():
+    data = trajectory([1.0, 2.0, 3.0, 4.0, 5.0, 6.0], terminated_at=3)
+    stored, _ = targets(3, data)
+    torch.testing.assert_close(stored[ONE_STEP_NEXT_OBSERVATION], data["next", "observation"])
+    torch.testing.assert_close(stored[ONE_STEP_REWARD], data["next", "reward"])
+    assert torch.equal(stored["next", "terminated"], data["next", "terminated"])
+    assert stored["next", "observation"][0, 0] == 3.0  # the window's end, for the critics
+
+
+def test_the_gamma_model_and_reward_losses_see_exactly_the_one_step_pairs():
+    """On the stored windows, with :func:`use_one_step_pairs`, both losses equal the same
+    losses on the plain one-step transitions (same seed, bit for bit)."""
+    from torchrl_gamma import GammaModelLoss, GaussianGammaModel, RewardModel, RewardModelLoss
+
+    data = trajectory([1.0, -2.0, 3.0, 0.5, 5.0, 6.0], terminated_at=3)
+    stored, _ = targets(3, data)
+    env = make_env("pendulum", seed=0)
+    _, actor = make_sac(env, hidden_sizes=[8], alpha_init=1.0, loss_function="l2", gamma=GAMMA,
+                        device=torch.device("cpu"))  # fmt: skip
+    torch.manual_seed(0)
+    gamma_loss = GammaModelLoss(GaussianGammaModel(3, 1, hidden_sizes=(8,)), actor_network=actor,
+                                model_gamma=0.9)  # fmt: skip
+    reward_loss = RewardModelLoss(RewardModel(3, 1, hidden_sizes=(8,)))
+    torch.manual_seed(1)
+    plain = gamma_loss(data)["loss_gamma_model"], reward_loss(data)["loss_reward"]
+    use_one_step_pairs(gamma_loss, reward_loss)
+    torch.manual_seed(1)
+    windows = gamma_loss(stored)["loss_gamma_model"], reward_loss(stored)["loss_reward"]
+    assert torch.equal(plain[0], windows[0]) and torch.equal(plain[1], windows[1])
+    torch.manual_seed(1)
+    assert not torch.equal(GammaModelLoss(gamma_loss.gamma_model, actor_network=actor,
+                                          model_gamma=0.9)(stored)["loss_gamma_model"],
+                           plain[0])  # fmt: skip  # (the windows' own next states differ)
+
+
+def test_n_step_gamma_mve_target_is_its_closed_form_on_a_finite_mdp():
+    r"""y_t = Σ_{k<m} γ̃^k r_{t+k} + γ̃^m (1 − d) V̂(s_{t+m}), with V̂ the exact γ-model's
+    expansion (FiniteMDP.expanded_value), averaged over 400 independent estimates per window
+    (5 standard errors); the window ending at the terminal state stops the expansion."""
+    from tests.test_gmve_estimator import _finite_estimator
+    from torchrl_gamma.validation import FiniteMDP
+
+    torch.manual_seed(0)
+    mdp = FiniteMDP.random(5, 3, seed=4)
+    g, gt, horizon, n = 0.7, 0.9, 3, 3
+    v_other = torch.randn(5, dtype=torch.float64) * 3
+    expanded = mdp.expanded_value(g, gt, horizon, v_other, "departure")
+    states = torch.tensor([0, 3, 1, 4, 2, 2, 0, 1, 3, 4])
+    rewards = torch.tensor([1.0, -2.0, 0.5, 3.0, 1.5, -1.0, 2.0, 0.0, 1.0])
+    t = len(rewards)
+    term = torch.zeros(t, 1, dtype=torch.bool)
+    term[4] = True  # s_5 is terminal; a new episode starts at t = 5
+    data = TensorDict({
+        "observation": mdp.one_hot(states[:-1]), "action": torch.zeros(t, 3),
+        ("next", "observation"): mdp.one_hot(states[1:]), ("next", "reward"): rewards[:, None],
+        ("next", "terminated"): term, ("next", "truncated"): torch.zeros_like(term),
+        ("next", "done"): term.clone(),
+    }, [t])  # fmt: skip
+    buffer = make_replay_buffer(100, 4, nstep=n, gamma=gt)
+    buffer.extend(data)
+    stored = buffer[: len(buffer)]
+    est = _finite_estimator(mdp, g, gt, horizon, v_other, "departure", m=4)
+    est.set_keys(terminated=NSTEP_TERMINATED)
+    rows = 400
+    y = est.value_estimate(stored.expand(rows, *stored.shape).reshape(-1)).reshape(rows, -1)
+    mean, sem = y.double().mean(0), y.double().std(0) / rows**0.5
+    expected = []
+    for i in range(len(stored)):
+        m, total, end = 0, 0.0, None
+        for k in range(n):  # the window: up to n rewards, cut after a done transition
+            total += gt**k * float(rewards[i + k])
+            m = k + 1
+            if term[i + k]:
+                end = "terminal"
+                break
+        bootstrap = 0.0 if end else gt**m * float(expanded[states[i + m]])
+        expected.append(total + bootstrap)
+    expected = torch.tensor(expected, dtype=torch.float64)
+    assert ((mean - expected).abs() <= 5 * sem + 1e-4).all(), (mean, expected, sem)
+    assert sem[4] == 0 and sem[2] == 0  # windows ending at the terminal: no expansion at all
+
+
+def test_n_step_gamma_mve_builds_its_models_on_one_step_pairs():
+    parts = build_parts(config("sac_gmve", overrides=["optim.nstep=3", "gmve.reward=learned"]),
+                        make_env("pendulum", seed=0), torch.device("cpu"))  # fmt: skip
+    assert parts.gamma_loss.tensor_keys.next_observation == ONE_STEP_NEXT_OBSERVATION
+    assert parts.reward_loss.tensor_keys.reward == ONE_STEP_REWARD
+    assert parts.sac_loss.value_estimator.tensor_keys.terminated == NSTEP_TERMINATED
+    one = build_parts(config("sac_gmve", overrides=["gmve.reward=learned"]),
+                      make_env("pendulum", seed=0), torch.device("cpu"))  # fmt: skip
+    assert one.gamma_loss.tensor_keys.next_observation == ("next", "observation")
+    assert one.reward_loss.tensor_keys.reward == ("next", "reward")
+
+
+def test_the_gamma_mve_recipe_trains_on_n_step_targets(tmp_path):
+    summary = train(config("sac_gmve", overrides=["optim.nstep=3"], run_dir=tmp_path))
+    assert summary["counters"]["sac_updates"] > 0
 
 
 def test_the_sac_recipe_trains_on_n_step_targets(tmp_path):

@@ -31,7 +31,7 @@ from torchrl_gamma.objectives import (
 from torchrl_gamma.objectives.updates import ForeachSoftUpdate, make_adam
 from torchrl_gamma.recipes.config import horizon_weighting
 from torchrl_gamma.recipes.guard import NonFiniteGuard
-from torchrl_gamma.recipes.nstep import use_nstep_targets
+from torchrl_gamma.recipes.nstep import use_nstep_targets, use_one_step_pairs
 from torchrl_gamma.validation import SimulatorGammaModel
 from torchrl_gamma.value import GammaMVEEstimator
 
@@ -345,6 +345,8 @@ def _build_parts(cfg, env, device: torch.device) -> Parts:
         parts.reward_optimizer = make_adam(parts.reward_loss.parameters(), lr=gv.reward_lr)
     else:
         reward = reward_module_for(cfg.env.name)
+    if cfg.optim.nstep > 1:  # the critics read n-step windows, the models one-step pairs
+        use_one_step_pairs(parts.gamma_loss, parts.reward_loss)
     sampled = model
     if gv.clamp_to_observation_spec:
         sampled = expansion_model(model, env, ENVIRONMENTS[cfg.env.name].angle_pairs)

@@ -133,12 +133,6 @@ def _check_nstep(cfg) -> None:
     n = cfg.optim.nstep
     if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
         raise ConfigError(f"optim.nstep must be an integer >= 1, got {n!r}")
-    if n > 1 and cfg.value_target != "td0":
-        raise ConfigError(
-            f"optim.nstep={n} needs value_target=td0 (recipes/sac.py): the γ-model and the "
-            "reward model train on single-step transitions, which an n-step buffer no longer "
-            "holds; use optim.nstep=1 with γ-MVE"
-        )
     if n > 1 and (cfg.collector.num_workers > 1 or cfg.collector.backend != "local"):
         raise ConfigError(
             f"optim.nstep={n} needs one local collector worker (collector.num_workers=1, "
