@@ -227,13 +227,17 @@ def test_every_prediction_protocol_and_variant_resolves():
         assert set(options) <= set(VARIANT_OPTIONS) and options["model"] in MODELS, label
     default = quality.parser_for(quality.protocol_of([])).parse_args([])
     assert (default.protocol, default.gammas, default.steps, default.starts) == (
-        "converged", "0.99", 10_000, 32,
+        "converged", "0.95,0.99", 10_000, 32,
     )  # fmt: skip
-    assert default.converge and default.floor and default.models == "flow_mle,fm_td2@w256x3m2"
-    field = model_options(default, "fm_td2@w256x3m2")
+    assert default.converge and default.floor and default.models == "flow_mle@g,fm_td2@w256x3m2g"
+    assert (default.compose_from, default.save_models, default.monitor) == (0.95, True, "emd")
+    field = model_options(default, "fm_td2@w256x3m2g")
     assert (field.family, field.fm_hidden, field.fm_steps, field.steps) == (
         "fm_td2", "256,256,256", 2, 10_000,
     )  # fmt: skip
+    assert (field.monitor, field.support) == ("goal_rel", True)
+    plain = model_options(default, "fm_td2@w256x3m2")  # the EMD rule, as the older tables
+    assert (plain.monitor, plain.support) == ("emd", False)
     long = quality.parser_for(quality.protocol_of(["--protocol", "converged_long"]))
     long = model_options(long.parse_args([]), "fm_td2@w256x3m2s20k")
     assert (long.envs, long.steps, long.curriculum_steps, long.floor) == (

@@ -94,11 +94,15 @@ VARIANTS: dict[str, dict] = {
     "fm_td2@w256x3m2s20k": dict(W256X3, fm_steps=2, steps=20000, curriculum_steps=2500),
     "fm_td_cfm_c@w256x3m2": dict(W256X3, model="fm_td_cfm_c", fm_steps=2),
     "flow_mle@c1250": dict(model="flow_mle", curriculum_steps=1250),
+    # the benchmark's rule (docs/results/learning_curves.md): stopped on a plateau of the
+    # validation goal rewards' value error, scored with the samples on the data's support
+    "fm_td2@w256x3m2g": dict(W256X3, fm_steps=2, monitor="goal_rel", support=True),
+    "flow_mle@g": dict(model="flow_mle", monitor="goal_rel", support=True),
 }
 # what a variant may set: the training options of the command line
 VARIANT_OPTIONS = (
     "model", "steps", "tau", "tau_end", "curriculum_steps", "monitor", "fm_hidden", "fm_steps",
-    "fm_method", "fm_frequencies",
+    "fm_method", "fm_frequencies", "support",
 )  # fmt: skip
 
 

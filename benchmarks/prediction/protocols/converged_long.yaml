@@ -7,3 +7,6 @@ base: converged
 envs: [pendulum]
 models: [fm_td2@w256x3m2s20k]
 floor: false
+gammas: [0.99]
+compose_from: null
+save_models: false
