@@ -268,6 +268,15 @@ def test_reward_transfer_scores_extra_models_and_their_support_variants(tmp_path
         plain, support = rows[("0.7", method)], rows[("0.7", f"{method}_support")]
         assert support["train_s"] == plain["train_s"]  # the same model, scored on the support
         assert support["model"] == plain["model"] + "+support"
+    # only the methods named are composed and scored on the support
+    sub = tmp_path / "sub"
+    reward_transfer.main([*argv, "--out", str(sub), "--compose-methods", "gamma_model_fm_again",
+                          "--support-methods", "gamma_model_fm_again"])  # fmt: skip
+    methods = [r["method"] for r in csv.DictReader(open(sub / "table.csv")) if r["gamma"] == "0.7"]
+    assert "gamma_model_fm_again_composed_support" in methods
+    assert not {"gamma_model_fm_composed", "gamma_model_fm_support"} & set(methods)
+    with pytest.raises(SystemExit, match="unknown methods"):
+        reward_transfer.main([*argv, "--out", str(sub), "--compose-methods", "nope"])
     with pytest.raises(SystemExit, match="method=label pairs"):
         reward_transfer.main(["--smoke", "--extra-models", "gamma_model_fm=fm_td2",
                               "--out", str(out)])  # fmt: skip

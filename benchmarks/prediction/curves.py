@@ -269,6 +269,31 @@ def rule_rows(result, args) -> list[dict]:
     return rows
 
 
+def rule_summary(rows, cap: int) -> list[dict]:
+    """Per (rule, projection) at the update ``cap``, over the (env, model) curves: the median
+    held-out goal error, the geometric mean of its ratio to the EMD plateau without the
+    projection (the earlier rule), on how many curves it is the lowest of all, and the
+    training seconds in all (what the rule costs)."""
+    at = [r for r in rows if r["cap"] == cap]
+    curves = sorted({(r["env"], r["model"]) for r in at})
+    best = {c: min(r["test_goal_rel"] for r in at if (r["env"], r["model"]) == c) for c in curves}
+    base = {(r["env"], r["model"]): r["test_goal_rel"] for r in at
+            if r["rule"] == "emd_plateau" and r["projection"] == "none"}  # fmt: skip
+    out = []
+    for rule in RULES:
+        for projection in ("none", "support"):
+            mine = [r for r in at if r["rule"] == rule and r["projection"] == projection]
+            ratios = [r["test_goal_rel"] / base[(r["env"], r["model"])] for r in mine]
+            out.append(dict(
+                rule=rule, projection=projection, cap=cap, curves=len(mine),
+                median_test_goal_rel=float(np.median([r["test_goal_rel"] for r in mine])),
+                ratio_to_emd_plateau=float(np.exp(np.mean(np.log(ratios)))),
+                lowest_on=sum(r["test_goal_rel"] == best[(r["env"], r["model"])] for r in mine),
+                train_s=float(sum(r["train_s"] for r in mine)),
+            ))  # fmt: skip
+    return out
+
+
 def rules_markdown(rows) -> str:
     lines = [
         "| env | model | cap | projection | rule | kept / stop | train s | held-out goals | "
@@ -301,6 +326,9 @@ def analyse(args, envs, labels) -> None:
         raise SystemExit(f"no curves under {out / 'cells'} yet")
     write_csv(out / "curves.csv", curves)
     write_csv(out / "rules.csv", rules)
+    write_csv(
+        out / "rule_summary.csv", rule_summary(rules, min(args.cap, max(r["cap"] for r in rules)))
+    )
     (out / "rules.md").write_text(rules_markdown(rules))
     if critics:
         write_csv(out / "critics.csv", critics)

@@ -83,7 +83,7 @@ def prepare_cell(env, gamma, pargs) -> None:
     cell_inputs(env, gamma, pargs)
 
 
-def train_gamma_model(env, gamma, label, pargs, args, composed_to=()) -> dict:
+def train_gamma_model(env, gamma, label, pargs, args, composed_to=(), supports=(False,)) -> dict:
     """A Ray task: one γ-model (a prediction-benchmark label) trained by generative TD on the
     policy's buffer — no reward anywhere — to the prediction benchmark's convergence rule;
     saved to ``<out>/models/``. Returns ``{train_s, steps, best_step}``.
@@ -93,11 +93,11 @@ def train_gamma_model(env, gamma, label, pargs, args, composed_to=()) -> dict:
     trains it again, deterministically, and keeps the first record, whose ``train_s`` the
     critics' budgets may already be counted from. ``composed_to``: the longer discounts whose
     composed evaluations (:func:`evaluate_gamma_model` with ``source_gamma=gamma``) also read
-    the model file."""
+    the model file, and ``supports`` says which of the plain (False) and the support (True)
+    evaluations do."""
     info_path = _path(args, "models", f"{env}_g{gamma}_{label}.json")
     model_file = info_path.with_suffix(".pt")
     found = read_json(info_path)
-    supports = (False, True) if getattr(args, "also_support", False) else (False,)
     evaluations = [_evaluation_path(env, gamma, label, args, None, s) for s in supports]
     evaluations += [_evaluation_path(env, g, label, args, gamma, s)
                     for g in composed_to for s in supports]  # fmt: skip

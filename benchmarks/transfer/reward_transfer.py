@@ -132,6 +132,12 @@ def parser_for(protocol: dict) -> argparse.ArgumentParser:
         help="more γ-models as method=label pairs (prediction-benchmark labels), comma list",
     )
     parser.add_argument(
+        "--compose-methods", help="the methods --compose-from composes (default: all)"
+    )
+    parser.add_argument(
+        "--support-methods", help="the methods --also-support scores (default: all)"
+    )
+    parser.add_argument(
         "--models-from",
         help="a prediction benchmark run (--save-models, the same --prediction-protocol): its "
         "trained γ-models are used instead of training them again",
@@ -186,6 +192,15 @@ def main(argv=None):
         labels[method] = label
     cells = [(env, g) for env in envs for g in gammas]
     composed_to = composition_targets(args, gammas)
+    composing = _methods(args.compose_methods, labels, "--compose-methods")
+    supported = (
+        _methods(args.support_methods, labels, "--support-methods") if args.also_support else []
+    )
+
+    def supports_of(method):
+        return (False, True) if method in supported else (False,)
+
+    args.composing, args.supported = composing, supported  # for the tables
     write_meta(out, module="benchmarks.transfer.reward_transfer", argv=argv,
                protocol=protocol["name"], config=dict(vars(args), labels=labels))  # fmt: skip
     t0 = time.perf_counter()
@@ -197,8 +212,10 @@ def main(argv=None):
                 pass
             # the γ-models, and each cell's cost of a critic update (the critics' unit)
             jobs = [(train_gamma_model, (*cell, label, pargs, args,
-                                         composed_to if cell[1] == args.compose_from else ()))
-                    for cell in cells for label in labels.values()]  # fmt: skip
+                                         composed_to * (cell[1] == args.compose_from
+                                                        and method in composing),
+                                         supports_of(method)))
+                    for cell in cells for method, label in labels.items()]  # fmt: skip
             jobs += [(critic_unit, (*cell, pargs, args)) for cell in cells]
             done = {}
             for (fn, job), result in run_tasks(_call, jobs):  # keys: (task, env, γ[, label])
@@ -207,12 +224,12 @@ def main(argv=None):
             budget = labels[f"gamma_model_{args.budget_model}"]
             chunks = critic_chunks(1 + args.num_goals, args.critic_chunk)
             # the γ-models' evaluations first: their model files are not kept with the results
-            supports = (False, True) if args.also_support else (False,)
             jobs = [(evaluate_gamma_model, (*cell, label, pargs, args, None, s))
-                    for cell in cells for label in labels.values() for s in supports]  # fmt: skip
+                    for cell in cells for method, label in labels.items()
+                    for s in supports_of(method)]  # fmt: skip
             jobs += [(evaluate_gamma_model, (env, g, label, pargs, args, args.compose_from, s))
-                     for env in envs for g in composed_to for label in labels.values()
-                     for s in supports]  # fmt: skip
+                     for env in envs for g in composed_to for method, label in labels.items()
+                     if method in composing for s in supports_of(method)]  # fmt: skip
             for cell in cells:
                 reference = done[("train_gamma_model", *cell, budget)]
                 unit = done[("critic_unit", *cell)]
@@ -231,6 +248,17 @@ def main(argv=None):
             f"{row['train_s']:7.0f} s  eval {row['eval_s']:.3f} s"
         )
     print(f"wrote {out} in {time.perf_counter() - t0:.0f} s")
+
+
+def _methods(given, labels: dict, flag: str) -> list[str]:
+    """The methods a comma list names (all of ``labels`` when none is given)."""
+    if not given:
+        return list(labels)
+    methods = [m for m in str(given).split(",") if m]
+    unknown = [m for m in methods if m not in labels]
+    if unknown:
+        raise SystemExit(f"{flag}: unknown methods {unknown}; the run's are {sorted(labels)}")
+    return methods
 
 
 def composition_targets(args, gammas) -> list[float]:

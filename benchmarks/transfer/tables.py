@@ -55,10 +55,12 @@ def write_tables(out: Path, cells, labels: dict, args) -> list[dict]:
             models += [
                 (f"{m}_composed", composed_label(lab, source),
                  read_json(out / "models" / f"{env}_g{source}_{lab}.json"))
-                for m, lab in labels.items()
+                for m, lab in labels.items() if m in getattr(args, "composing", labels)
             ]  # fmt: skip
         if getattr(args, "also_support", False):
-            models += [(f"{m}_support", f"{lab}{SUPPORT}", rec) for m, lab, rec in models]
+            supported = getattr(args, "supported", labels)
+            models += [(f"{m}_support", f"{lab}{SUPPORT}", rec) for m, lab, rec in models
+                       if m.removesuffix("_composed") in supported]  # fmt: skip
         for method, label, record in models:
             result = read_json(out / "cells" / f"{env}_g{gamma}_{label}.json")
             if result is None or record is None:
