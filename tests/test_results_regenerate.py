@@ -75,7 +75,8 @@ def test_prediction_tables_regenerate_from_the_committed_metrics(tmp_path):
     [
         ("reward_transfer", []),
         ("reward_transfer_tau", ["--gammas", "0.99", "--critic-tau", "0.05", "--ks", "17",
-                                 "--no-multihead"]),
+                                 "--no-multihead", "--compose-from", "none", "--extra-models",
+                                 "", "--compose-methods", ""]),
     ],
 )  # fmt: skip
 def test_reward_transfer_tables_regenerate_from_the_committed_results(tmp_path, folder, options):

@@ -70,6 +70,7 @@ KEYS = (
     "num_goals", "goal_seed", "model_samples", "eval_repeats", "ks", "multihead",
     "critic_hidden", "critic_batch", "critic_lr", "critic_tau", "critic_max_updates",
     "critic_chunk", "seed", "compose_from", "compose_tail", "extra_models", "also_support",
+    "compose_methods", "support_methods",
 )  # fmt: skip
 
 
@@ -117,8 +118,9 @@ def parser_for(protocol: dict) -> argparse.ArgumentParser:
     )  # fmt: skip
     parser.add_argument("--seed", type=int)
     parser.add_argument(
-        "--compose-from", type=float,
-        help="also score this discount's γ-models composed to each longer one (a --gammas entry)",
+        "--compose-from", type=_discount_or_none,
+        help="also score this discount's γ-models composed to each longer one (a --gammas "
+        "entry); 'none': no composition",
     )  # fmt: skip
     parser.add_argument(
         "--compose-tail", type=float, default=0.01,
@@ -248,6 +250,10 @@ def main(argv=None):
             f"{row['train_s']:7.0f} s  eval {row['eval_s']:.3f} s"
         )
     print(f"wrote {out} in {time.perf_counter() - t0:.0f} s")
+
+
+def _discount_or_none(text: str) -> float | None:
+    return None if text.lower() == "none" else float(text)
 
 
 def _methods(given, labels: dict, flag: str) -> list[str]:

@@ -9,6 +9,12 @@ envs: [pendulum, acrobot, reacher]
 gammas: [0.95, 0.99]
 fm_model: fm_td2@w256x3m2
 flow_model: flow_mle
+# the prediction benchmark's rule (docs/results/learning_curves.md): stopped on validation
+# goal rewards, scored on the data's support; their gamma = 0.95 models composed to 0.99
+extra_models: gamma_model_fm_val=fm_td2@w256x3m2g,gamma_model_flow_val=flow_mle@g
+compose_from: 0.95
+compose_tail: 0.01
+compose_methods: gamma_model_fm_val,gamma_model_flow_val
 budget_model: fm
 prediction_protocol: converged
 num_goals: 16

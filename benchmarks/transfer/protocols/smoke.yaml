@@ -12,3 +12,7 @@ critic_hidden: "16"
 critic_batch: 32
 critic_max_updates: 50
 critic_chunk: 2
+# none of the heldout protocol's extra models and composition (the tests add them)
+extra_models: ""
+compose_from: null
+compose_methods: ""
