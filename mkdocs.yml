@@ -22,6 +22,7 @@ nav:
   - Results:
       - Control: results/control.md
       - Prediction: results/prediction.md
+      - Learning curves at γ = 0.99: results/learning_curves.md
       - Speed: results/speed.md
       - Reward transfer: results/reward_transfer.md
   - Ablations: ablations.md

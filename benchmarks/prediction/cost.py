@@ -117,15 +117,20 @@ def timed_as(model: str, timed) -> str | None:
 
 def estimated_time_ratios(costs: list[dict], summary_path: Path) -> list[dict]:
     """Per (env, γ, model) of a quality benchmark's summary whose model was timed here:
-    per-update ratio × stop-update ratio, against that cell's ``flow_mle`` (the estimated
-    time ratio of that run, both models timed alike)."""
+    per-update ratio × stop-update ratio, against that cell's spline flow (``flow_mle@g``,
+    else ``flow_mle``): the estimated time ratio of that run, both models timed alike. A
+    composed model's stop is its source's (it is charged that training)."""
     per_update = {(r["env"], r["model"]): r["per_update_vs_flow"] for r in costs}
     with open(summary_path) as f:
         summary = list(csv.DictReader(f))
     stops = {(r["env"], r["gamma"], r["model"]): float(r["stop_steps"]) for r in summary}
     out = []
     for r in summary:
-        flow = stops.get((r["env"], r["gamma"], "flow_mle"))
+        reference = next(
+            (stops[(r["env"], r["gamma"], m)] for m in ("flow_mle@g", "flow_mle")
+             if (r["env"], r["gamma"], m) in stops), None,
+        )  # fmt: skip  # the cell's spline flow: under the benchmark's rule when it ran
+        flow = reference
         timed = timed_as(r["model"], [m for e, m in per_update if e == r["env"]])
         ratio = per_update.get((r["env"], timed))
         if flow and ratio is not None:

@@ -389,7 +389,9 @@ def main(argv=None):
     write_csv(out / "metrics.csv", rows)
     write_csv(out / "summary.csv", summary)
     (out / "summary.md").write_text(summary_markdown(summary))
-    (out / "summary_detail.md").write_text(convergence_markdown(summary))
+    present = {r["model"] for r in summary}  # the spline flow the ratios are taken to
+    reference = next((m for m in ("flow_mle@g", "flow_mle") if m in present), "flow_mle")
+    (out / "summary_detail.md").write_text(convergence_markdown(summary, reference))
     for env in envs if here else []:
         plot_samples(env, by_cell, here, args.gamma_list, out / f"samples_{env}.png")
     plot_metrics(summary, envs, models, out / "metrics_vs_gamma.png")
