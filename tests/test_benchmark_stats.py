@@ -121,3 +121,21 @@ def test_the_benchmarks_doctests_pass():
         module = importlib.import_module(f"benchmarks.{name}")
         failed, tried = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert tried > 0 and failed == 0, name
+
+
+def test_paired_ratio_verdicts_follow_the_interval():
+    from benchmarks.common.stats import paired_ratio_ci, verdict
+    from benchmarks.common.verdicts import compare
+
+    rng = np.random.default_rng(0)
+    b = rng.uniform(1, 2, 16)
+    assert compare(dict(enumerate(b / 3)), dict(enumerate(b)))["verdict"] == "lower"
+    assert compare(dict(enumerate(b * 3)), dict(enumerate(b)))["verdict"] == "higher"
+    noisy = b * rng.choice([0.5, 2.0], 16)  # half lower, half higher: no direction
+    row = compare(dict(enumerate(noisy)), dict(enumerate(b)))
+    assert row["verdict"] == "tie" and row["lo"] < 1 < row["hi"] and row["units"] == 16
+    # only the common, finite, positive units count
+    ratio, lo, hi, lower, units = paired_ratio_ci([1.0, np.nan, 2.0, 0.0], [2.0, 1.0, 4.0, 1.0])
+    assert (ratio, lower, units) == (0.5, 2, 2) and verdict(lo, hi) == "lower"
+    with pytest.raises(ValueError, match="one shape"):
+        paired_ratio_ci([1.0], [1.0, 2.0])
