@@ -54,6 +54,17 @@ ABLATIONS = {
     # (protocols/nstep_select.yaml, docs/results/control.md)
     "nstep3": ("sac", ["optim.nstep=3"]),
     "nstep5": ("sac", ["optim.nstep=5"]),
+    # γ-MVE on n-step windows (optim.nstep > 1 with γ-MVE: the critics expand at the window's
+    # end, the γ-model trains on the one-step pairs): the n of ``gmve_nstep`` is chosen between
+    # these (protocols/gmve_nstep_select.yaml)
+    "gmve_nstep3": ("sac_gmve", ["optim.nstep=3"]),
+    "gmve_nstep5": ("sac_gmve", ["optim.nstep=5"]),
+    # γ-MVE's ceiling: the exact γ-model (simulation under the live actor) with the recipe's
+    # default target and with the paper's (protocols/oracle_ceiling.yaml); the latter is the
+    # configuration of ``gmve_oracle`` under the ceiling study's name
+    "gmve_default_oracle": ("sac_gmve", ["gamma_model=simulator"]),
+    "gmve_paper_oracle": ("sac_gmve", paper("gamma_model=simulator")),
+    "sac_wall3": ("sac", []),  # beside the ceiling study
     # SAC again beside the methods of a later sweep: wall times compare only runs of one sweep
     # (``benchmarks.control.methods.WALL_BASELINE``)
     "sac_wall": ("sac", []),  # beside nstep

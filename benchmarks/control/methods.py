@@ -52,6 +52,9 @@ WALL_BASELINE = {
     "sac_wall": "sac_wall",
     "gmve_fm2": "sac_wall2",
     "sac_wall2": "sac_wall2",
+    "gmve_default_oracle": "sac_wall3",
+    "gmve_paper_oracle": "sac_wall3",
+    "sac_wall3": "sac_wall3",
 }
 
 
