@@ -158,7 +158,7 @@ def plot_curves(curves, critics, path):
         top.axhline(1.0, color="gray", lw=0.8)
         top.set(yscale="log", title=env, xlabel="training seconds (critics: shared)",
                 ylabel="held-out median rel. value MSE")  # fmt: skip
-        bottom.set(xlabel="γ-model updates", ylabel="held-out EMD")
+        bottom.set(xlabel="γ-model updates", ylabel="held-out EMD", yscale="log")
         top.legend(fontsize=6)
         bottom.legend(fontsize=6)
     fig.tight_layout()
