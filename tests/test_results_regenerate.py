@@ -90,3 +90,17 @@ def test_reward_transfer_tables_regenerate_from_the_committed_results(tmp_path, 
     transfer([*options, "--analyse-only", "--out", str(tmp_path)])
     for name in ("table.csv", "table.md", "per_reward.csv", "vs_k.csv"):
         assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
+
+
+def test_learning_curve_tables_regenerate_from_the_committed_cells(tmp_path):
+    """rules.csv, rule_summary.csv, curves.csv and critics.csv from the committed task results
+    (``cells/*.json``), with ``--analyse-only``: nothing trains."""
+    from benchmarks.prediction.curves import main as curves
+
+    committed = RESULTS / "prediction" / "curves"
+    (tmp_path / "cells").mkdir()
+    for path in (committed / "cells").glob("*.json"):
+        (tmp_path / "cells" / path.name).write_bytes(path.read_bytes())
+    curves(["--critic-taus", "0.05", "--analyse-only", "--out", str(tmp_path)])
+    for name in ("rules.csv", "rule_summary.csv", "curves.csv", "critics.csv", "rules.md"):
+        assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
