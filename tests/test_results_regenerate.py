@@ -104,3 +104,30 @@ def test_learning_curve_tables_regenerate_from_the_committed_cells(tmp_path):
     curves(["--critic-taus", "0.05", "--analyse-only", "--out", str(tmp_path)])
     for name in ("rules.csv", "rule_summary.csv", "curves.csv", "critics.csv", "rules.md"):
         assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
+
+
+def test_prediction_page_tables_and_verdicts_regenerate(tmp_path):
+    """The prediction page's run (prediction/converged): its summaries from the committed
+    metrics.csv, and the verdicts of both pages from their committed per-unit errors."""
+    from benchmarks.common.verdicts import main as verdicts
+
+    converged = RESULTS / "prediction" / "converged"
+    prediction(["--models", "", "--no-floor", "--merge", str(converged / "metrics.csv"),
+                "--out", str(tmp_path / "p")])  # fmt: skip
+    for name in ("summary.md", "summary_detail.md"):
+        assert (tmp_path / "p" / name).read_bytes() == (converged / name).read_bytes(), name
+    same_numbers(tmp_path / "p" / "summary.csv", converged / "summary.csv")
+    (tmp_path / "v").mkdir()
+    (tmp_path / "v" / "metrics.csv").write_bytes((converged / "metrics.csv").read_bytes())
+    verdicts(["prediction", str(tmp_path / "v")])
+    assert (tmp_path / "v" / "verdicts.csv").read_bytes() == (
+        converged / "verdicts.csv"
+    ).read_bytes()
+    for folder in ("reward_transfer", "reward_transfer_tau"):
+        (tmp_path / folder).mkdir()
+        src = RESULTS / folder / "per_reward.csv"
+        (tmp_path / folder / "per_reward.csv").write_bytes(src.read_bytes())
+    verdicts(["transfer", str(tmp_path / "reward_transfer"), "--with",
+              str(tmp_path / "reward_transfer_tau")])  # fmt: skip
+    committed = (RESULTS / "reward_transfer" / "verdicts.csv").read_bytes()
+    assert (tmp_path / "reward_transfer" / "verdicts.csv").read_bytes() == committed

@@ -19,6 +19,7 @@ import csv
 from pathlib import Path
 
 from benchmarks.common.csvio import write_csv
+from benchmarks.common.meta import write_meta
 from benchmarks.common.stats import paired_ratio_ci, verdict
 
 __all__ = ["compare", "prediction_verdicts", "transfer_verdicts"]
@@ -38,7 +39,8 @@ def _read(path: Path) -> list[dict]:
 
 def prediction_verdicts(folder: Path, reference: str = "flow_mle@g") -> list[dict]:
     """Every model of every (env, γ) cell of a prediction run (``metrics.csv``) against the
-    cell's ``reference``, per start: the EMD and the squared value error."""
+    cell's ``reference`` (and a composed model against its model trained at the cell's γ),
+    per start: the EMD and the squared value error."""
     rows = _read(Path(folder) / "metrics.csv")
     by = {}
     for r in rows:
@@ -47,13 +49,16 @@ def prediction_verdicts(folder: Path, reference: str = "flow_mle@g") -> list[dic
         by.setdefault(key, {})[int(r["start"])] = (float(r["emd"]), err)
     out = []
     for (env, gamma, model), per in by.items():
-        ref = by.get((env, gamma, reference))
-        if ref is None or model == reference:
-            continue
-        for i, metric in enumerate(("emd", "value_se")):
-            out.append(compare({s: v[i] for s, v in per.items()}, {s: v[i] for s, v in ref.items()},
-                               env=env, gamma=gamma, model=model, reference=reference,
-                               metric=metric))  # fmt: skip
+        # against the cell's spline flow; a composed model also against the same model trained
+        # at the cell's γ (``<label>@from<γ0>`` against ``<label>``)
+        for other in dict.fromkeys([reference, model.split("@from")[0]]):
+            ref = by.get((env, gamma, other))
+            if ref is None or other == model:
+                continue
+            for i, metric in enumerate(("emd", "value_se")):
+                out.append(compare({s: v[i] for s, v in per.items()},
+                                   {s: v[i] for s, v in ref.items()}, env=env, gamma=gamma,
+                                   model=model, reference=other, metric=metric))  # fmt: skip
     return out
 
 
@@ -96,6 +101,8 @@ def main(argv=None):
     else:
         rows = transfer_verdicts(folder, others=args.others)
     write_csv(folder / "verdicts.csv", rows)
+    write_meta(folder, module="benchmarks.common.verdicts", argv=argv, protocol=None,
+               config=vars(args))  # fmt: skip
     for r in rows:
         print(f"{r['env']:9s} {r['gamma']:5s} {r['model']:30s} vs {r['reference']:32s} "
               f"{r['metric']:8s} {r['ratio']:.3g} [{r['lo']:.3g}, {r['hi']:.3g}] {r['verdict']:6s} "
