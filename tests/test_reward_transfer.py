@@ -259,24 +259,24 @@ def test_reward_transfer_scores_composed_gamma_models(tmp_path, one_ray_instance
 
 def test_reward_transfer_scores_extra_models_and_their_support_variants(tmp_path,
                                                                        one_ray_instance):  # fmt: skip
+    """--extra-models adds a method; --also-support scores the named methods' models (and
+    their composed ones) again on the data's support; --compose-methods composes only those."""
     out = tmp_path / "out"
     argv = ["--smoke", "--gammas", "0.5,0.7", "--compose-from", "0.5", "--no-multihead",
-            "--also-support", "--extra-models", "gamma_model_fm_again=fm_td2"]  # fmt: skip
+            "--also-support", "--extra-models", "gamma_model_fm_again=fm_td2",
+            "--compose-methods", "gamma_model_fm_again",
+            "--support-methods", "gamma_model_fm_again"]  # fmt: skip
     reward_transfer.main([*argv, "--out", str(out)])
     rows = {(r["gamma"], r["method"]): r for r in csv.DictReader(open(out / "table.csv"))}
-    for method in ("gamma_model_fm", "gamma_model_fm_again", "gamma_model_fm_composed"):
+    for method in ("gamma_model_fm_again", "gamma_model_fm_again_composed"):
         plain, support = rows[("0.7", method)], rows[("0.7", f"{method}_support")]
         assert support["train_s"] == plain["train_s"]  # the same model, scored on the support
         assert support["model"] == plain["model"] + "+support"
-    # only the methods named are composed and scored on the support
-    sub = tmp_path / "sub"
-    reward_transfer.main([*argv, "--out", str(sub), "--compose-methods", "gamma_model_fm_again",
-                          "--support-methods", "gamma_model_fm_again"])  # fmt: skip
-    methods = [r["method"] for r in csv.DictReader(open(sub / "table.csv")) if r["gamma"] == "0.7"]
-    assert "gamma_model_fm_again_composed_support" in methods
-    assert not {"gamma_model_fm_composed", "gamma_model_fm_support"} & set(methods)
+    methods = {m for g, m in rows if g == "0.7"}
+    assert {"gamma_model_fm", "gamma_model_flow"} <= methods  # the protocol's, as before
+    assert not {"gamma_model_fm_composed", "gamma_model_fm_support"} & methods
     with pytest.raises(SystemExit, match="unknown methods"):
-        reward_transfer.main([*argv, "--out", str(sub), "--compose-methods", "nope"])
+        reward_transfer.main([*argv[:-2], "--support-methods", "nope", "--out", str(out)])
     with pytest.raises(SystemExit, match="method=label pairs"):
         reward_transfer.main(["--smoke", "--extra-models", "gamma_model_fm=fm_td2",
                               "--out", str(out)])  # fmt: skip

@@ -87,7 +87,7 @@ def test_curves_smoke_writes_every_table_and_resumes(tmp_path, one_ray_instance)
     for r in rules:
         assert int(r["kept_step"]) <= int(r["stop_step"]) <= int(r["cap"])
     critics = list(csv.DictReader(open(out / "critics.csv")))
-    assert {r["critic_tau"] for r in critics} == {"0.005", "0.05"}
+    assert {r["critic_tau"] for r in critics} == {"0.05"}  # the smoke protocol's one rate
     cell = json.loads((out / "cells" / "pendulum_critics_tau0.05.json").read_text())
     fm_seconds = [float(r["seconds"]) for r in rows if r["model"] == "fm_td2"][-1]
     most = max(int(fm_seconds / (cell["critics"] * cell["seconds_per_update"])), 2)

@@ -91,6 +91,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     if args.smoke:
         args.envs, args.fm_steps, args.flow_steps, args.cap = "pendulum", 12, 8, 8
         args.eval_every, args.num_goals, args.critic_points = 4, 3, 2
+        args.critic_taus = "0.05"
     args.critic_tau_list = [float(t) for t in args.critic_taus.split(",")]
     return args
 
