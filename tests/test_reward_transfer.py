@@ -240,14 +240,21 @@ def test_composition_needs_its_discount_among_the_cells():
 
 
 @pytest.mark.slow
-def test_reward_transfer_scores_composed_gamma_models(tmp_path, one_ray_instance):
+def test_reward_transfer_scores_composed_extra_and_support_variants(tmp_path, one_ray_instance):
+    """One smoke run at γ = 0.5 and 0.7: the γ = 0.5 models composed to 0.7 (charged their own
+    training, H from the tail bound); --extra-models adds a method; --also-support scores the
+    named methods' models (and their composed ones) again on the data's support;
+    --compose-methods and --support-methods name which."""
     from torchrl_gamma.functional import horizon_for_tail
 
     out = tmp_path / "out"
-    argv = ["--smoke", "--gammas", "0.5,0.7", "--compose-from", "0.5", "--no-multihead"]
+    argv = ["--smoke", "--gammas", "0.5,0.7", "--compose-from", "0.5", "--no-multihead",
+            "--also-support", "--extra-models", "gamma_model_fm_again=fm_td2",
+            "--compose-methods", "gamma_model_fm,gamma_model_flow,gamma_model_fm_again",
+            "--support-methods", "gamma_model_fm_again"]  # fmt: skip
     reward_transfer.main([*argv, "--out", str(out)])
     rows = {(r["gamma"], r["method"]): r for r in csv.DictReader(open(out / "table.csv"))}
-    for method in ("gamma_model_fm", "gamma_model_flow"):
+    for method in ("gamma_model_fm", "gamma_model_flow", "gamma_model_fm_again"):
         composed = rows[("0.7", f"{method}_composed")]
         source = rows[("0.5", method)]
         assert composed["train_s"] == source["train_s"]  # charged the γ = 0.5 model's training
@@ -255,26 +262,12 @@ def test_reward_transfer_scores_composed_gamma_models(tmp_path, one_ray_instance
         assert float(composed["tail_weight"]) <= 0.01
         assert composed["model"].endswith("@from0.5") and float(composed["median_rel_mse"]) >= 0
     assert ("0.5", "gamma_model_fm_composed") not in rows  # nothing composes to its own γ
-
-
-def test_reward_transfer_scores_extra_models_and_their_support_variants(tmp_path,
-                                                                       one_ray_instance):  # fmt: skip
-    """--extra-models adds a method; --also-support scores the named methods' models (and
-    their composed ones) again on the data's support; --compose-methods composes only those."""
-    out = tmp_path / "out"
-    argv = ["--smoke", "--gammas", "0.5,0.7", "--compose-from", "0.5", "--no-multihead",
-            "--also-support", "--extra-models", "gamma_model_fm_again=fm_td2",
-            "--compose-methods", "gamma_model_fm_again",
-            "--support-methods", "gamma_model_fm_again"]  # fmt: skip
-    reward_transfer.main([*argv, "--out", str(out)])
-    rows = {(r["gamma"], r["method"]): r for r in csv.DictReader(open(out / "table.csv"))}
     for method in ("gamma_model_fm_again", "gamma_model_fm_again_composed"):
         plain, support = rows[("0.7", method)], rows[("0.7", f"{method}_support")]
         assert support["train_s"] == plain["train_s"]  # the same model, scored on the support
         assert support["model"] == plain["model"] + "+support"
     methods = {m for g, m in rows if g == "0.7"}
-    assert {"gamma_model_fm", "gamma_model_flow"} <= methods  # the protocol's, as before
-    assert not {"gamma_model_fm_composed", "gamma_model_fm_support"} & methods
+    assert not {"gamma_model_fm_support", "gamma_model_flow_composed_support"} & methods
     with pytest.raises(SystemExit, match="unknown methods"):
         reward_transfer.main([*argv[:-2], "--support-methods", "nope", "--out", str(out)])
     with pytest.raises(SystemExit, match="method=label pairs"):
