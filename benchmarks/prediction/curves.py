@@ -53,7 +53,8 @@ from benchmarks.prediction import quality  # noqa: E402
 from benchmarks.prediction.cells import cell_inputs, fit_model, model_options  # noqa: E402
 from benchmarks.prediction.models import support_model  # noqa: E402
 from benchmarks.prediction.stopping import RULES, select  # noqa: E402
-from benchmarks.transfer.critics import GroupedMLP, fit_q, seconds_per_update  # noqa: E402
+from benchmarks.transfer.cells import critic_setup  # noqa: E402
+from benchmarks.transfer.critics import fit_q, seconds_per_update  # noqa: E402
 from benchmarks.transfer.rewards import reward_family  # noqa: E402
 from benchmarks.transfer.values import relative_mse, true_values  # noqa: E402
 from torchrl_gamma.functional import earth_movers_distance  # noqa: E402
@@ -190,23 +191,23 @@ def critic_task(env, tau, seconds, pargs, args) -> dict:
     if (found := read_json(path)) is not None:
         return found
     torch.set_num_threads(1)
-    inputs = cell_inputs(env, args.gamma, pargs)
+    # the reward transfer benchmark's critics: SAC's 256 x 256 network, batch 256, Adam 3e-4
+    own = argparse.Namespace(num_goals=args.num_goals, goal_seed=args.goal_seed,
+                             critic_hidden="256,256")  # fmt: skip
+    inputs, rewards, columns, make = critic_setup(env, args.gamma, pargs, own)
     data, actor = inputs["data"], inputs["actor"]
-    rewards = _families(env, args)["test"]
-    with torch.no_grad():
-        columns = rewards(data.select("observation", "action").clone())["reward"]
     q = true_values(rewards, actor, inputs["obs"], inputs["act"], inputs["truth"], args.gamma,
                     args.seed)[0]  # fmt: skip
-    width, in_features = columns.shape[-1], data["observation"].shape[-1] + data["action"].shape[-1]
+    width = columns.shape[-1]
     options = dict(batch_size=256, lr=3e-4, tau=tau)
-    unit = seconds_per_update(lambda: GroupedMLP(1, in_features, (256, 256)), actor, data,
-                              columns[:, :1], args.gamma, **options)  # fmt: skip
+    unit = seconds_per_update(lambda: make("separate", 1), actor, data, columns[:, :1],
+                              args.gamma, **options)  # fmt: skip
     most = max(int(seconds / (width * unit)), args.critic_points)
     milestones = sorted(
         {int(most * (i + 1) / args.critic_points) for i in range(args.critic_points)}
     )
     torch.manual_seed(args.seed)
-    critic = GroupedMLP(width, in_features, (256, 256))
+    critic = make("separate", width)
     starts = torch.cat([inputs["obs"], inputs["act"]], -1)
     scores, elapsed = fit_q(
         critic, actor, data, columns, args.gamma, milestones=milestones,

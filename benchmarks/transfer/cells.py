@@ -37,6 +37,7 @@ from torchrl_gamma.functional import horizon_for_tail, terminal_weight
 __all__ = [
     "critic_budgets",
     "critic_chunks",
+    "critic_setup",
     "composed_label",
     "critic_unit",
     "evaluate_critics",
@@ -219,7 +220,7 @@ def critic_budgets(train_s: float, seconds_per_critic_update: float, ks) -> dict
     return {int(k): int(train_s / (k * seconds_per_critic_update)) for k in ks}
 
 
-def _critic_setup(env, gamma, pargs, args):
+def critic_setup(env, gamma, pargs, args):
     """The cell's inputs, its 1 + K reward columns on the buffer ``[N, 1 + K]``, the critics'
     input width and a constructor ``make(kind, width)``."""
     inputs = cell_inputs(env, gamma, pargs)
@@ -250,7 +251,7 @@ def critic_unit(env, gamma, pargs, args) -> dict:
     if (found := read_json(path)) is not None:
         return found
     torch.set_num_threads(1)
-    inputs, _, columns, make = _critic_setup(env, gamma, pargs, args)
+    inputs, _, columns, make = critic_setup(env, gamma, pargs, args)
     data, actor, options = inputs["data"], inputs["actor"], _critic_options(args)
     n = columns.shape[-1]
     result = dict(
@@ -299,7 +300,7 @@ def evaluate_critics(env, gamma, kind, pargs, args, reference: dict, unit: dict,
     if (found := read_json(path)) is not None:
         return found
     torch.set_num_threads(1)
-    inputs, reward_network, all_columns, make = _critic_setup(env, gamma, pargs, args)
+    inputs, reward_network, all_columns, make = critic_setup(env, gamma, pargs, args)
     data, actor = inputs["data"], inputs["actor"]
     rewards = all_columns[:, columns.start : columns.stop]
     q = _truth(inputs, reward_network, gamma, args.seed)[0][:, columns.start : columns.stop]
