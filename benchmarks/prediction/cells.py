@@ -185,9 +185,14 @@ def fit_model(env, gamma, args, inputs, evaluate: Callable | None = None) -> tup
         if args.monitor == "goal_rel":
             goals = reward_family(env, args.val_goals, args.val_goal_seed)
         project = (lambda m: scored_model(m, env, args, data)) if args.support else None
+        scored_gamma, val_inputs = gamma, inputs
+        target = getattr(args, "monitor_gamma", None)
+        if target is not None and target > gamma:  # the composed horizon in view
+            scored_gamma, val_inputs = target, cell_inputs(env, target, args)
+            project = _composing(project, inputs["actor"], gamma, target, args.compose_tail)
         converge = dict(
             evaluate=validation_metrics(
-                inputs, prediction_reward(env), gamma, args.seed, goals, project
+                val_inputs, prediction_reward(env), scored_gamma, args.seed, goals, project
             ),  # fmt: skip
             eval_every=args.eval_every,
             rule=Plateau(patience=args.patience, min_rel=args.min_rel),
@@ -199,6 +204,18 @@ def fit_model(env, gamma, args, inputs, evaluate: Callable | None = None) -> tup
         args.tau, fm_options=fm, curriculum_steps=args.curriculum_steps, tau_end=args.tau_end,
         **converge,
     )  # fmt: skip
+
+
+def _composing(project, actor, gamma: float, target: float, tail: float) -> Callable:
+    """``model -> `` the (projected) model composed from ``gamma`` to ``target`` (Theorem 1,
+    H the smallest with a tail weight at most ``tail``); with ``project``, every rollout step
+    is projected."""
+
+    def compose(model):
+        base = model if project is None else project(model)
+        return ComposedGammaModel(base, actor, model_gamma=gamma, gamma=target, tail_weight=tail)
+
+    return compose
 
 
 SUPPORT = "+support"  # the label suffix of a model scored on the data's support

@@ -98,11 +98,17 @@ VARIANTS: dict[str, dict] = {
     # validation goal rewards' value error, scored with the samples on the data's support
     "fm_td2@w256x3m2g": dict(W256X3, fm_steps=2, monitor="goal_rel", support=True),
     "flow_mle@g": dict(model="flow_mle", monitor="goal_rel", support=True),
+    # the same rule with the composed horizon in view: trained at a shorter discount, stopped
+    # on the validation goal rewards' error of its composition to 0.99 (Theorem 1)
+    "fm_td2@w256x3m2c": dict(
+        W256X3, fm_steps=2, monitor="goal_rel", support=True, monitor_gamma=0.99
+    ),  # fmt: skip
+    "flow_mle@c": dict(model="flow_mle", monitor="goal_rel", support=True, monitor_gamma=0.99),
 }
 # what a variant may set: the training options of the command line
 VARIANT_OPTIONS = (
     "model", "steps", "tau", "tau_end", "curriculum_steps", "monitor", "fm_hidden", "fm_steps",
-    "fm_method", "fm_frequencies", "support",
+    "fm_method", "fm_frequencies", "support", "monitor_gamma",
 )  # fmt: skip
 
 

@@ -110,7 +110,7 @@ KEYS = (
     "eval_every", "patience", "min_rel", "monitor", "val_starts", "fm_hidden", "fm_steps",
     "fm_method", "fm_frequencies", "save_models", "starts", "samples", "grid", "map_samples",
     "map_rollouts", "policy_frames", "floor", "seed", "tiny", "compose_from", "compose_tail",
-    "val_goals", "val_goal_seed", "support", "also_support",
+    "monitor_gamma", "val_goals", "val_goal_seed", "support", "also_support",
 )  # fmt: skip
 
 
@@ -192,6 +192,12 @@ def parser_for(protocol: dict) -> argparse.ArgumentParser:
         "of --val-goals goal rewards drawn with --val-goal-seed (not the reward transfer "
         "benchmark's held-out seed 0)",
     )
+    conv.add_argument(
+        "--monitor-gamma", type=float, default=None,
+        help="with --monitor goal_rel: score the validation values of the model composed to "
+        "this longer discount (Theorem 1, --compose-tail), against its truth; cells at or "
+        "above it score the model itself",
+    )  # fmt: skip
     conv.add_argument("--val-goals", type=int, default=16)
     conv.add_argument("--val-goal-seed", type=int, default=1)
     parser.add_argument(

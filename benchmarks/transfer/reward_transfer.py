@@ -52,6 +52,7 @@ from benchmarks.common.protocols import protocol_from_argv, protocol_names  # no
 from benchmarks.common.runner import add_runner_arguments, ray_session, run_tasks  # noqa: E402
 from benchmarks.prediction import quality  # noqa: E402
 from benchmarks.prediction.cells import get_policy  # noqa: E402
+from benchmarks.prediction.models import VARIANTS  # noqa: E402
 from benchmarks.transfer.cells import (  # noqa: E402
     critic_chunks,
     critic_unit,
@@ -70,7 +71,7 @@ KEYS = (
     "num_goals", "goal_seed", "model_samples", "eval_repeats", "ks", "multihead",
     "critic_hidden", "critic_batch", "critic_lr", "critic_tau", "critic_max_updates",
     "critic_chunk", "seed", "compose_from", "compose_tail", "extra_models", "also_support",
-    "compose_methods", "support_methods",
+    "compose_methods", "support_methods", "critics",
 )  # fmt: skip
 
 
@@ -104,6 +105,10 @@ def parser_for(protocol: dict) -> argparse.ArgumentParser:
     parser.add_argument("--eval-repeats", type=int, help="timed evaluations (the fastest)")
     parser.add_argument("--ks", help="comma list: critics sharing the budget K ways")
     parser.add_argument("--multihead", action=argparse.BooleanOptionalAction)
+    parser.add_argument(
+        "--critics", action=argparse.BooleanOptionalAction, default=True,
+        help="train the per-reward critics (--no-critics: the γ-models' rows alone)",
+    )  # fmt: skip
     parser.add_argument("--critic-hidden", help="critic MLP widths, comma list")
     parser.add_argument("--critic-batch", type=int)
     parser.add_argument("--critic-lr", type=float)
@@ -183,7 +188,8 @@ def main(argv=None):
     if any(k < 1 for k in args.ks):
         raise SystemExit(f"--ks must be integers >= 1, got {args.ks}")
     pargs = prediction_args(args, out)
-    labels = {"gamma_model_fm": args.fm_model, "gamma_model_flow": args.flow_model}
+    labels = {m: lab for m, lab in (("gamma_model_fm", args.fm_model),
+                                    ("gamma_model_flow", args.flow_model)) if lab}  # fmt: skip
     for item in filter(None, str(args.extra_models or "").split(",")):
         method, _, label = item.partition("=")
         if not (method and label) or method in labels:
@@ -192,6 +198,13 @@ def main(argv=None):
                 "gamma_model_fm_val=fm_td2@w256x3m2g"
             )
         labels[method] = label
+    budget = f"gamma_model_{args.budget_model}"
+    if args.critics and not all(trains_at(labels.get(budget, ""), g) for g in gammas):
+        raise SystemExit(
+            f"the critics' budget is the {budget} model's training time (--budget-model), and "
+            f"this run does not train it in every cell ({labels.get(budget)!r}); name one, or "
+            "--no-critics"
+        )
     cells = [(env, g) for env in envs for g in gammas]
     composed_to = composition_targets(args, gammas)
     composing = _methods(args.compose_methods, labels, "--compose-methods")
@@ -217,22 +230,23 @@ def main(argv=None):
                                          composed_to * (cell[1] == args.compose_from
                                                         and method in composing),
                                          supports_of(method)))
-                    for cell in cells for method, label in labels.items()]  # fmt: skip
-            jobs += [(critic_unit, (*cell, pargs, args)) for cell in cells]
+                    for cell in cells for method, label in labels.items()
+                    if trains_at(label, cell[1])]  # fmt: skip
+            jobs += [(critic_unit, (*cell, pargs, args)) for cell in cells if args.critics]
             done = {}
             for (fn, job), result in run_tasks(_call, jobs):  # keys: (task, env, γ[, label])
                 done[(fn.__name__, *job[:2], *job[2:3] * (fn is train_gamma_model))] = result
                 _progress(t0, fn, job)
-            budget = labels[f"gamma_model_{args.budget_model}"]
+            budget = labels.get(budget)
             chunks = critic_chunks(1 + args.num_goals, args.critic_chunk)
             # the γ-models' evaluations first: their model files are not kept with the results
             jobs = [(evaluate_gamma_model, (*cell, label, pargs, args, None, s))
                     for cell in cells for method, label in labels.items()
-                    for s in supports_of(method)]  # fmt: skip
+                    if trains_at(label, cell[1]) for s in supports_of(method)]  # fmt: skip
             jobs += [(evaluate_gamma_model, (env, g, label, pargs, args, args.compose_from, s))
                      for env in envs for g in composed_to for method, label in labels.items()
                      if method in composing for s in supports_of(method)]  # fmt: skip
-            for cell in cells:
+            for cell in cells * args.critics:
                 reference = done[("train_gamma_model", *cell, budget)]
                 unit = done[("critic_unit", *cell)]
                 jobs += [(evaluate_critics, (*cell, "separate", pargs, args, reference, unit, c))
@@ -250,6 +264,15 @@ def main(argv=None):
             f"{row['train_s']:7.0f} s  eval {row['eval_s']:.3f} s"
         )
     print(f"wrote {out} in {time.perf_counter() - t0:.0f} s")
+
+
+def trains_at(label: str, gamma: float) -> bool:
+    """Whether the cell of discount ``gamma`` trains the γ-model ``label``: not when its
+    variant is stopped on its composition to a discount (``monitor_gamma``) at or below
+    ``gamma`` (there it would be the plain rule's model again); it is composed from shorter
+    discounts' cells."""
+    target = VARIANTS.get(label, {}).get("monitor_gamma")
+    return target is None or gamma < target
 
 
 def _discount_or_none(text: str) -> float | None:
