@@ -103,3 +103,50 @@ def test_goal_monitor_refuses_the_held_out_seed(tmp_path):
     with pytest.raises(SystemExit, match="held-out goals"):
         quality.main(["--smoke", "--monitor", "goal_rel", "--val-goal-seed", "0",
                       "--out", str(tmp_path)])  # fmt: skip
+
+
+def test_composed_monitor_scores_the_composition_against_the_longer_truth(monkeypatch):
+    """``monitor_gamma`` above the cell's γ: the stopping rule's validation metric is computed
+    on the longer cell's inputs (its truth) at that discount, of the model composed to it
+    (Theorem 1, H from ``--compose-tail``) after the support projection; at or below the
+    cell's γ it scores the model itself."""
+    import argparse
+
+    from benchmarks.prediction import cells
+    from benchmarks.prediction.models import VARIANTS
+    from torchrl_gamma import ClampedGammaModel, ComposedGammaModel, GaussianGammaModel
+    from torchrl_gamma.envs import make_env
+
+    data = make_env("pendulum", seed=0).rollout(20)
+    seen, trained = [], []
+
+    def fake_inputs(env, gamma, args):
+        return dict(data=data, actor=_random_actor(), gamma=gamma)
+
+    def fake_metrics(inputs, reward, gamma, seed, goals=None, project=None):
+        seen.append((inputs["gamma"], gamma, project))
+        return lambda model: {}
+
+    monkeypatch.setattr(cells, "cell_inputs", fake_inputs)
+    monkeypatch.setattr(cells, "validation_metrics", fake_metrics)
+    monkeypatch.setattr(cells, "train_gamma_model", lambda *a, **k: trained.append(k))
+    options = argparse.Namespace(
+        family="flow_mle", tiny=True, fm_hidden=None, converge=True, monitor="goal_rel",
+        val_goals=2, val_goal_seed=1, support=True, seed=0, eval_every=5, patience=2,
+        min_rel=0.02, compose_tail=0.01, fm_steps=2, fm_method="midpoint", fm_frequencies=0,
+        steps=10, tau=0.05, curriculum_steps=0, tau_end=None, monitor_gamma=0.99,
+    )  # fmt: skip
+    assert VARIANTS["flow_mle@c"]["monitor_gamma"] == 0.99
+    for cell_gamma in (0.95, 0.99):
+        cells.fit_model("pendulum", cell_gamma, options, fake_inputs("pendulum", cell_gamma, None))
+    (inputs_gamma, scored_gamma, compose), (direct_inputs, direct_gamma, project) = seen
+    assert (inputs_gamma, scored_gamma) == (0.99, 0.99) and (direct_inputs, direct_gamma) == (
+        0.99, 0.99
+    )  # fmt: skip
+    model = GaussianGammaModel(3, 1, hidden_sizes=(8,))
+    composed = compose(model)
+    assert isinstance(composed, ComposedGammaModel)
+    assert composed.horizon == horizon_for_tail(0.95, 0.99, 0.01)
+    assert isinstance(composed.base, ClampedGammaModel)  # projected before composing
+    assert isinstance(project(model), ClampedGammaModel)  # the 0.99 cell: the model itself
+    assert len(trained) == 2 and trained[0]["monitor"] == "goal_rel"

@@ -4,7 +4,8 @@ A batch of 8 Pendulum-sized states (as 8 environments stepped together), one CPU
 ``GPIPolicy`` over N (SAC actor, γ-model) pairs scores C sampled actions and the mode of each
 policy by every policy's γ-model value (M rollouts per candidate), against the SAC actor's own
 sampled action on the same states. γ-models: the spline flow and the flow-matching model at
-their class defaults (the recipe's), untrained (the cost does not depend on the weights).
+their class defaults (the recipe's) and the GPI benchmark's field (256 x 3, 2 midpoint steps),
+untrained (the cost does not depend on the weights).
 
     python -m benchmarks.speed.gpi           # N = 1, 2, 4; M = 4, 16; C = 4 (and 0, 1 at N = 4)
     python -m benchmarks.speed.gpi --smoke   # tiny sizes (CI)
@@ -19,6 +20,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from benchmarks.common.timing import interleaved_ms, print_ratios
+from benchmarks.prediction.models import FM_DEFAULTS, MODELS
 from torchrl_gamma import FlowGammaModel, FlowMatchingGammaModel, GPIPolicy, PendulumReward
 from torchrl_gamma.envs import make_env
 from torchrl_gamma.recipes.builders import make_sac
@@ -53,6 +55,9 @@ def main(argv=None):
     models = {
         "flow": lambda: FlowGammaModel(3, 1, **(dict(num_layers=1, hidden_sizes=(8,)) if args.smoke else {})),
         "fm": lambda: FlowMatchingGammaModel(3, 1, **(dict(hidden_sizes=(8,)) if args.smoke else {})),
+        # the GPI benchmark's γ-model (benchmarks.transfer.gpi): a 256 x 3 field, 2 midpoint steps
+        "fm 256x3 m2": lambda: MODELS["fm_td2"].build(3, 1, (8,) if args.smoke else (256,) * 3,
+                                              **dict(FM_DEFAULTS, num_steps=2)),
     }  # fmt: skip
     ns = (1, 2) if args.smoke else (1, 2, 4)
     ms = (2,) if args.smoke else (4, 16)
