@@ -8,17 +8,21 @@ their class defaults (the recipe's) and the GPI benchmark's field (256 x 3, 2 mi
 untrained (the cost does not depend on the weights).
 
     python -m benchmarks.speed.gpi           # N = 1, 2, 4; M = 4, 16; C = 4 (and 0, 1 at N = 4)
+    python -m benchmarks.speed.gpi --out docs/results/gpi/speed.csv   # docs/results/gpi.md
     python -m benchmarks.speed.gpi --smoke   # tiny sizes (CI)
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from benchmarks.common.csvio import write_csv
+from benchmarks.common.meta import write_meta
 from benchmarks.common.timing import interleaved_ms, print_ratios
 from benchmarks.prediction.models import FM_DEFAULTS, MODELS
 from torchrl_gamma import FlowGammaModel, FlowMatchingGammaModel, GPIPolicy, PendulumReward
@@ -48,6 +52,7 @@ def main(argv=None):
     parser.add_argument("--smoke", action="store_true")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--envs", type=int, default=8, help="states acted on together")
+    parser.add_argument("--out", type=Path, help="also write the table as CSV (and meta.json)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -85,6 +90,12 @@ def main(argv=None):
     t = interleaved_ms(fns, **kw)
     print(f"{args.envs} states, threads {args.threads}; C sampled candidates + the mode per policy")
     print_ratios(t, "SAC actor", label="action", width=26, ratio_width=12, digits=1)
+    if args.out is not None:
+        rows = [dict(action=name, ms=ms, vs_sac_actor=ms / t["SAC actor"], states=args.envs,
+                     threads=args.threads) for name, ms in t.items()]  # fmt: skip
+        write_csv(args.out, rows)
+        write_meta(args.out.parent, module="benchmarks.speed.gpi", argv=argv, protocol=None,
+                   config=vars(args))  # fmt: skip
 
 
 if __name__ == "__main__":
