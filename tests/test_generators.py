@@ -439,3 +439,34 @@ def test_clamped_gamma_model_projects_samples():
         ClampedGammaModel(inner, low=[1.0] * 3, high=[0.0] * 3)
     with pytest.raises(ValueError, match="angle_pairs entries"):
         ClampedGammaModel(inner, low=[0.0] * 3, high=[1.0] * 3, angle_pairs=[(0, 5)])
+
+
+def test_clamped_gamma_model_keeps_constant_entries_and_recomputes_derived_ones():
+    """``constant_dims`` copies the conditioning state's entries into every sample (so a
+    composed rollout keeps its start's); ``derived`` runs last; reachable states are fixed
+    points (Reacher's target and fingertip on real observations)."""
+    from torchrl_gamma import ClampedGammaModel
+    from torchrl_gamma.envs import ENVIRONMENTS
+
+    inner = small_gan()
+    inf = [float("inf")] * 3
+    model = ClampedGammaModel(
+        inner, low=[-v for v in inf], high=inf, constant_dims=[2],
+        derived=lambda x: torch.cat([x[..., :1], x[..., :1] * 2, x[..., 2:]], -1),
+    )  # fmt: skip
+    obs, act = torch.randn(50, 3), torch.randn(50, 2)
+    x = model.sample(obs, act, num_samples=4)
+    assert torch.equal(x[..., 2], obs[:, 2].expand(4, 50))
+    assert torch.equal(x[..., 1], 2 * x[..., 0])
+    with pytest.raises(ValueError, match="pass them as project"):
+        model.project(x)
+    with pytest.raises(ValueError, match="constant_dims must be indices"):
+        ClampedGammaModel(inner, low=[0.0] * 3, high=[1.0] * 3, constant_dims=[3])
+    with pytest.raises(ValueError, match="derived must be a function"):
+        ClampedGammaModel(inner, low=[0.0] * 3, high=[1.0] * 3, derived=3)
+    spec = ENVIRONMENTS["reacher"]
+    from torchrl_gamma.envs import make_env
+
+    real = make_env("reacher", seed=0).rollout(30)["observation"]
+    torch.testing.assert_close(spec.derived(real), real, atol=1e-5, rtol=0)
+    assert spec.constant_dims == (4, 5) and bool((real[:, 4:6] == real[:1, 4:6]).all())

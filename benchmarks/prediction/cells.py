@@ -145,8 +145,10 @@ def validation_metrics(inputs, reward, gamma, seed, goals=None, project=None) ->
 
 
 def scored_model(model, env, args, data):
-    """The model as the benchmark scores it: on the data's support with ``--support``."""
-    return support_model(model, env, data) if getattr(args, "support", False) else model
+    """The model as the benchmark scores it: on the data's support with ``--support``
+    (a variant's ``support="state"``: on the env's valid states too)."""
+    support = getattr(args, "support", False)
+    return support_model(model, env, data, state=support == "state") if support else model
 
 
 def model_options(args, label: str) -> argparse.Namespace:

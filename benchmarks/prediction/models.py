@@ -104,6 +104,10 @@ VARIANTS: dict[str, dict] = {
         W256X3, fm_steps=2, monitor="goal_rel", support=True, monitor_gamma=0.99
     ),  # fmt: skip
     "flow_mle@c": dict(model="flow_mle", monitor="goal_rel", support=True, monitor_gamma=0.99),
+    # the benchmark's rule with the samples on the env's valid states (support="state":
+    # Reacher's target kept, its fingertip from the joint angles; the same as "g" elsewhere)
+    "fm_td2@w256x3m2gs": dict(W256X3, fm_steps=2, monitor="goal_rel", support="state"),
+    "flow_mle@gs": dict(model="flow_mle", monitor="goal_rel", support="state"),
 }
 # what a variant may set: the training options of the command line
 VARIANT_OPTIONS = (
@@ -193,12 +197,17 @@ def train_gamma_model(
     return model, curve, info
 
 
-def support_model(model: GammaModelModule, env: str, data) -> ClampedGammaModel:
+def support_model(model: GammaModelModule, env: str, data, state: bool = False):
     """``model`` with its samples kept on the data's support: ``env``'s (cos, sin) pairs onto
     the unit circle, then every coordinate into the range the buffer ``data`` spans
-    (its observations and next observations)."""
+    (its observations and next observations); with ``state``, also onto the env's valid
+    states: its constant entries kept from the conditioning state and its derived entries
+    recomputed (:class:`~torchrl_gamma.envs.EnvironmentSpec`: Reacher's target and
+    fingertip; nothing more elsewhere)."""
     obs = torch.cat([data["observation"], data["next", "observation"]])
+    spec = ENVIRONMENTS[env]
+    constraints = dict(constant_dims=spec.constant_dims, derived=spec.derived) if state else {}
     return ClampedGammaModel(
-        model, low=obs.min(0).values, high=obs.max(0).values,
-        angle_pairs=ENVIRONMENTS[env].angle_pairs,
+        model, low=obs.min(0).values, high=obs.max(0).values, angle_pairs=spec.angle_pairs,
+        **constraints,
     )  # fmt: skip

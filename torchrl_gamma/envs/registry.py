@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
+import torch
 from torchrl.envs import Compose, DoubleToFloat, GymWrapper, RewardSum, StepCounter, TransformedEnv
 
 from torchrl_gamma.envs.acrobot import acrobot_shaped_reward
@@ -35,6 +36,10 @@ class EnvironmentSpec:
     shaping: Callable | None = None  # departure-convention reward replacing the env's own
     analytic_reward: Callable[[], AnalyticReward] | None = None
     angle_pairs: tuple = ()  # (i_cos, i_sin) observation entries encoding an angle
+    constant_dims: tuple = ()  # observation entries the dynamics never change in an episode
+    # observation tensor [..., obs_dim] -> the same with the entries that are functions of the
+    # others recomputed (a valid state is left unchanged)
+    derived: Callable | None = None
     # observation [..., obs_dim] (numpy) -> simulator state, for set_state / Monte Carlo
     state_from_observation: Callable | None = None
     requires: str | None = None  # the simulator package an extra installs (e.g. mujoco)
@@ -66,6 +71,26 @@ def _reacher_state(o: np.ndarray) -> np.ndarray:
         ],
         -1,
     )
+
+
+REACHER_LINKS = (0.1, 0.11)  # Reacher-v5's link lengths: shoulder to elbow, elbow to fingertip
+
+
+def reacher_derived(x: torch.Tensor) -> torch.Tensor:
+    """Reacher-v5 observations ``[..., 10]`` with ``fingertip − target`` recomputed from the
+    joint angles by forward kinematics, tip = l₀ (cos θ₀, sin θ₀) + l₁ (cos(θ₀+θ₁), sin(θ₀+θ₁)):
+    a γ-model's sample keeps its arm and its fingertip consistent.
+
+    Example:
+        >>> o = torch.tensor([[1.0, 1.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0, 9.0, 9.0]])
+        >>> [round(v, 4) for v in reacher_derived(o)[0, 8:].tolist()]  # tip (0.21, 0) − target
+        [0.11, 0.0]
+    """
+    c0, c1, s0, s1 = x[..., 0], x[..., 1], x[..., 2], x[..., 3]
+    c01, s01 = c0 * c1 - s0 * s1, s0 * c1 + c0 * s1
+    (l0, l1) = REACHER_LINKS
+    tip = torch.stack([l0 * c0 + l1 * c01, l0 * s0 + l1 * s01], -1)
+    return torch.cat([x[..., :8], tip - x[..., 4:6]], -1)
 
 
 ENVIRONMENTS: dict[str, EnvironmentSpec] = {
@@ -110,6 +135,8 @@ ENVIRONMENTS: dict[str, EnvironmentSpec] = {
             "Reacher-v5",
             "MuJoCo 2-link arm, 10-D obs; reward paid on the state arrived at: learned reward",
             angle_pairs=((0, 2), (1, 3)),
+            constant_dims=(4, 5),  # the target
+            derived=reacher_derived,
             state_from_observation=_reacher_state,
             requires="mujoco",
         ),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 from torchrl_gamma.modules.base import GammaModelModule
@@ -26,6 +28,12 @@ class ClampedGammaModel(GammaModelModule):
         angle_pairs: ``(i_cos, i_sin)`` index pairs of observation entries that encode an
             angle; each pair is projected onto the unit circle (before clamping), so that
             e.g. Pendulum's ``[cos θ, sin θ]`` stays a valid angle.
+        constant_dims: observation entries the dynamics never change within an episode (e.g.
+            Reacher's target position): a sample's are copied from the state it is
+            conditioned on, so a composed rollout keeps its start's.
+        derived: ``x [..., obs_dim] -> x`` recomputing the entries that are functions of the
+            others (e.g. Reacher's fingertip from its joint angles), applied last; it must
+            leave every reachable state unchanged.
 
     Example:
         >>> from torchrl_gamma import GaussianGammaModel
@@ -35,7 +43,10 @@ class ClampedGammaModel(GammaModelModule):
         True
     """
 
-    def __init__(self, gamma_model: GammaModelModule, low, high, angle_pairs=()) -> None:
+    def __init__(
+        self, gamma_model: GammaModelModule, low, high, angle_pairs=(), constant_dims=(),
+        derived: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    ) -> None:  # fmt: skip
         if not isinstance(gamma_model, GammaModelModule):
             raise ValueError(
                 f"gamma_model must be a GammaModelModule, got {type(gamma_model).__name__}"
@@ -66,20 +77,41 @@ class ClampedGammaModel(GammaModelModule):
                     f"{self.observation_dim}, got {p}"
                 )
         self.angle_pairs = pairs
+        constant = [int(i) for i in constant_dims]
+        if not all(0 <= i < self.observation_dim for i in constant):
+            raise ValueError(
+                f"constant_dims must be indices below {self.observation_dim}, got {constant}"
+            )
+        if derived is not None and not callable(derived):
+            raise ValueError(f"derived must be a function of the states, got {derived!r}")
+        self.constant_dims, self.derived = constant, derived
         self.__dict__["inner"] = gamma_model
         self.register_buffer("low", low)
         self.register_buffer("high", high)
 
     def sample(self, observation, action, num_samples=None):
-        return self.project(self.inner.sample(observation, action, num_samples=num_samples))
+        x = self.inner.sample(observation, action, num_samples=num_samples)
+        return self.project(x, observation)
 
-    def project(self, x: torch.Tensor) -> torch.Tensor:
+    def project(self, x: torch.Tensor, observation: torch.Tensor | None = None) -> torch.Tensor:
         """States ``[..., obs_dim]`` projected as :meth:`sample` projects the inner model's:
-        each angle pair onto the unit circle, then into ``[low, high]`` (e.g. to score one set
-        of samples with and without the projection)."""
+        each angle pair onto the unit circle, then into ``[low, high]``, then the constant
+        entries copied from ``observation`` (the conditioning states, broadcast against
+        ``x``'s leading dims; needed when ``constant_dims`` is set), then ``derived`` (e.g. to
+        score one set of samples with and without the projection)."""
         if self.angle_pairs:
             x = x.clone()
             for i, j in self.angle_pairs:
                 norm = torch.sqrt(x[..., i] ** 2 + x[..., j] ** 2).clamp_min(1e-6)
                 x[..., i], x[..., j] = x[..., i] / norm, x[..., j] / norm
-        return torch.maximum(torch.minimum(x, self.high.to(x)), self.low.to(x))
+        x = torch.maximum(torch.minimum(x, self.high.to(x)), self.low.to(x))
+        if self.constant_dims:
+            if observation is None:
+                raise ValueError(
+                    f"constant_dims {self.constant_dims} are copied from the conditioning "
+                    "states: pass them as project(x, observation)"
+                )
+            dims = self.constant_dims
+            x = x.clone()
+            x[..., dims] = observation[..., dims].to(x).expand(*x.shape[:-1], len(dims))
+        return x if self.derived is None else self.derived(x)
