@@ -77,6 +77,9 @@ def test_prediction_tables_regenerate_from_the_committed_metrics(tmp_path):
         ("reward_transfer_tau", ["--gammas", "0.99", "--critic-tau", "0.05", "--ks", "17",
                                  "--no-multihead", "--compose-from", "none", "--extra-models",
                                  "", "--compose-methods", ""]),
+        ("reward_transfer_compose/from_0.9", ["--protocol", "compose_from_0.9"]),
+        ("reward_transfer_compose/from_0.95", ["--protocol", "compose_from_0.95"]),
+        ("reward_transfer_compose/state_from_0.9", ["--protocol", "compose_state_from_0.9"]),
     ],
 )  # fmt: skip
 def test_reward_transfer_tables_regenerate_from_the_committed_results(tmp_path, folder, options):
