@@ -134,3 +134,20 @@ def test_prediction_page_tables_and_verdicts_regenerate(tmp_path):
               str(tmp_path / "reward_transfer_tau")])  # fmt: skip
     committed = (RESULTS / "reward_transfer" / "verdicts.csv").read_bytes()
     assert (tmp_path / "reward_transfer" / "verdicts.csv").read_bytes() == committed
+
+
+@pytest.mark.parametrize("folder", ["evidence", "evidence_mc30k", "evidence_acrobot20k"])
+def test_control_verdicts_regenerate_and_the_page_quotes_them(tmp_path, folder):
+    """The control verdicts (one rule on the AUC intervals) from the committed table.csv, byte
+    for byte; the control page quotes the evidence sweep's table verbatim."""
+    from benchmarks.control.verdicts import main as control_verdicts
+
+    committed = RESULTS / "control" / folder
+    (tmp_path / "table.csv").write_bytes((committed / "table.csv").read_bytes())
+    control_verdicts([str(tmp_path)])
+    for name in ("verdicts.csv", "verdicts.md"):
+        assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
+    if folder == "evidence":
+        page = (RESULTS / "control.md").read_text()
+        quoted = page.split("<!-- verdicts: control/evidence/verdicts.md -->\n")[1]
+        assert quoted.split("<!-- /verdicts -->")[0] == (committed / "verdicts.md").read_text()

@@ -4,7 +4,8 @@ Method A against method B on one env, from their AUCs over seeds (the trapezoida
 the evaluation return over the run's frames) and 95 % stratified-bootstrap intervals:
 A is **ahead** of B when A's interval lies wholly above B's, **behind** when wholly below,
 and **ties** B when the two overlap; "apart" means ahead or behind. Beside it, the ratio of
-the mean wall time of A's runs to B's in the same sweep (``wall_s``). Every method is compared
+their wall times, each first taken relative to the SAC runs of its own sweep (``wall_vs_base``:
+methods that ran in different sweeps compare through their sweeps' SAC). Every method is compared
 with each reference (``sac``, ``gmve``, ``nstep`` by default) present in the table; the
 single-seed timing rows (``sac_wall*``) are left out.
 
@@ -59,7 +60,7 @@ def control_verdicts(rows: list[dict], references=REFERENCES) -> list[dict]:
                     auc=r["auc"], auc_lo=r["auc_lo"], auc_hi=r["auc_hi"],
                     ref_auc=b["auc"], ref_lo=b["auc_lo"], ref_hi=b["auc_hi"],
                     verdict=verdict(r["auc_lo"], r["auc_hi"], b["auc_lo"], b["auc_hi"]),
-                    wall_ratio=r["wall_s"] / b["wall_s"],
+                    wall_ratio=r["wall_vs_base"] / b["wall_vs_base"],
                 )
             )  # fmt: skip
     return out
