@@ -20,7 +20,8 @@ def test_gpi_smoke_writes_the_table_and_resumes(tmp_path, one_ray_instance):
     rows = list(csv.DictReader(open(out / "table.csv")))
     assert {"env", "reward", "method", "return", "normalized_return", "episodes"} <= set(rows[0])
     methods = {r["method"] for r in rows}
-    assert methods == {"gpi", "best_base", "random", "sac_per_reward", "base_0", "base_1"}
+    assert methods == {"gpi", "gpi_states", "best_base", "random", "sac_per_reward", "base_0",
+                       "base_1"}  # fmt: skip
     for k in ("0", "1"):
         per = {r["method"]: r for r in rows if r["reward"] == k}
         record = json.loads((out / "records" / f"pendulum_r{k}.json").read_text())
@@ -38,11 +39,30 @@ def test_gpi_smoke_writes_the_table_and_resumes(tmp_path, one_ray_instance):
         # the same seeded starts for every method: random's returns are the env's own
         assert len(record["random"]["returns"]) == 2
     summary = list(csv.DictReader(open(out / "summary.csv")))
-    assert int(next(s for s in summary if s["method"] == "gpi")["wins_over_best_base"]) <= 2
+    for method in ("gpi", "gpi_states"):
+        wins = next(s for s in summary if s["method"] == method)["wins_over_best_base"]
+        assert 0 <= int(wins) <= 2
     assert (out / "per_reward.png").stat().st_size > 0
     stamps = {p.name: p.stat().st_mtime_ns for p in (out / "records").iterdir()}
     gpi.main(["--smoke", "--out", str(out), "--workers", "1"])  # resumes: nothing again
     assert {p.name: p.stat().st_mtime_ns for p in (out / "records").iterdir()} == stamps
+    # a variant added later is evaluated alone: the other methods' returns stay as recorded
+    before = json.loads((out / "records" / "pendulum_r0.json").read_text())
+    for path in (out / "records").glob("pendulum_r*.json"):
+        record = json.loads(path.read_text())
+        del record["gpi_states"]
+        path.write_text(json.dumps(record))
+    gpi.main(["--smoke", "--out", str(out), "--workers", "1"])
+    after = json.loads((out / "records" / "pendulum_r0.json").read_text())
+    # the same seeded episodes: the variant's returns again (its timing anew), the rest kept
+    assert {m: v["returns"] for m, v in after.items()} == {
+        m: v["returns"] for m, v in before.items()
+    }  # fmt: skip
+    assert {m: v for m, v in after.items() if m != "gpi_states"} == {
+        m: v for m, v in before.items() if m != "gpi_states"
+    }  # fmt: skip
+    with pytest.raises(SystemExit):
+        gpi.parse_args(["--variants", "nope"])
 
 
 @pytest.mark.parametrize("seed", ["0", "1"])

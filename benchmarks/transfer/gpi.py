@@ -13,6 +13,10 @@ never used for a choice. Per reward, the mean return (the episode's sum of that 
 - ``gpi``: :class:`torchrl_gamma.GPIPolicy` over the N (actor, γ-model) pairs with the reward's
   module, zero training on it (``--samples`` rollouts per candidate, ``--candidates`` sampled
   actions per policy besides its mode);
+- ``gpi_states`` (``--variants states``): the same with each γ-model's samples kept on its
+  buffer's support and the env's valid states
+  (:func:`~benchmarks.prediction.models.support_model` with ``state=True``: Reacher's target
+  held, its fingertip from the joint angles);
 - ``base_<i>``: each base policy alone (its mode); ``best_base``: the best of them per reward
   (an oracle choice: it needs every base policy's return on the new reward);
 - ``random``: uniform random actions;
@@ -47,7 +51,12 @@ from benchmarks.common.csvio import write_csv  # noqa: E402
 from benchmarks.common.files import read_json, write_text_atomic  # noqa: E402
 from benchmarks.common.meta import write_meta  # noqa: E402
 from benchmarks.common.runner import add_runner_arguments, ray_session, run_tasks  # noqa: E402
-from benchmarks.prediction.models import FM_DEFAULTS, MODELS, train_gamma_model  # noqa: E402
+from benchmarks.prediction.models import (  # noqa: E402
+    FM_DEFAULTS,
+    MODELS,
+    support_model,
+    train_gamma_model,
+)
 from benchmarks.prediction.truth import load_policy  # noqa: E402
 from benchmarks.transfer.goal_envs import (  # noqa: E402
     goal_env_name,
@@ -58,6 +67,7 @@ from benchmarks.transfer.rewards import goals_for  # noqa: E402
 from torchrl_gamma import GPIPolicy  # noqa: E402
 
 HELD_OUT_SEED = 0  # the reward transfer benchmark's held-out goals
+VARIANTS = {"states": "gpi_states"}  # --variants: the GPI variants' methods
 VALIDATION_SEED = 1  # the prediction benchmark's validation goals
 
 
@@ -78,6 +88,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--samples", type=int, default=4, help="γ-model rollouts per candidate")
     parser.add_argument("--candidates", type=int, default=4, help="sampled actions per policy")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--variants", default="states",
+        help=f"GPI variants besides gpi, comma list of {sorted(VARIANTS)} ('' for none)",
+    )  # fmt: skip
     parser.add_argument("--out", default=str(ROOT / "docs" / "results" / "gpi"))
     parser.add_argument("--analyse-only", action="store_true")
     add_runner_arguments(parser)
@@ -89,6 +103,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         )
     if args.num_base < 1 or args.num_goals < 1 or args.episodes < 1:
         parser.error("--num-base, --num-goals and --episodes must be >= 1")
+    unknown = set(filter(None, args.variants.split(","))) - set(VARIANTS)
+    if unknown:
+        parser.error(f"--variants: unknown {sorted(unknown)}; choose from {sorted(VARIANTS)}")
     args.tiny = args.smoke
     if args.smoke:
         args.envs, args.num_base, args.num_goals, args.frames = "pendulum", 2, 2, 300
@@ -173,33 +190,44 @@ def _episodes(env_name, policy, episodes, seed, max_steps):
 
 
 def methods(args) -> list[str]:
-    return ["gpi", "random", "sac_per_reward", *(f"base_{i}" for i in range(args.num_base))]
+    variants = [VARIANTS[v] for v in filter(None, getattr(args, "variants", "").split(","))]
+    return ["gpi", *variants, "random", "sac_per_reward",
+            *(f"base_{i}" for i in range(args.num_base))]  # fmt: skip
 
 
 def evaluate(env, index, args) -> dict:
     """A Ray task: every method's returns on held-out reward ``index`` (the same seeded
     starts for each), ``{method: {returns, step_s}}``."""
     record = _record(args, f"{env}_r{index}.json")
-    if (found := read_json(record)) is not None:
+    found = read_json(record) or {}
+    missing = [m for m in methods(args) if m not in found]
+    if not missing:
         return found
     torch.set_num_threads(1)
     name = register_goal_env(env, HELD_OUT_SEED, index, args.num_goals)
-    bases = [_policy(env, args.train_goal_seed, i, args.num_base, args)[0]
-             for i in range(args.num_base)]  # fmt: skip
+    trained = [_policy(env, args.train_goal_seed, i, args.num_base, args)
+               for i in range(args.num_base)]  # fmt: skip
+    bases = [actor for actor, _, _ in trained]
     models = [torch.load(_model_path(env, i, args), weights_only=False).eval()
               for i in range(args.num_base)]  # fmt: skip
     goal = goals_for(env, args.num_goals, HELD_OUT_SEED)[index]
-    policies = {
-        "gpi": GPIPolicy(
-            list(zip(bases, models, strict=True)), goal_reward_module(env, goal),
+
+    def gpi(gamma_models):
+        return GPIPolicy(
+            list(zip(bases, gamma_models, strict=True)), goal_reward_module(env, goal),
             model_gamma=args.model_gamma, num_samples=args.samples,
             num_candidates=args.candidates,
-        ),
-        "random": None,
-        "sac_per_reward": _policy(env, HELD_OUT_SEED, index, args.num_goals, args)[0],
-        **{f"base_{i}": actor for i, actor in enumerate(bases)},
+        )  # fmt: skip
+
+    makers = {
+        "gpi": lambda: gpi(models),
+        "gpi_states": lambda: gpi([support_model(m, env, data, state=True)
+                                   for m, (_, data, _) in zip(models, trained, strict=True)]),
+        "random": lambda: None,
+        "sac_per_reward": lambda: _policy(env, HELD_OUT_SEED, index, args.num_goals, args)[0],
+        **{f"base_{i}": (lambda a=actor: a) for i, actor in enumerate(bases)},
     }  # fmt: skip
-    found = {}
+    policies = {m: makers[m]() for m in missing}
     for method, policy in policies.items():
         torch.manual_seed(args.seed)
         returns, step_s = _episodes(name, policy, args.episodes, args.seed + 100 * index,
@@ -255,7 +283,7 @@ def table_rows(args, envs) -> list[dict]:
                 row = dict(env=env, reward=k, method=method, **{"return": ret},
                            normalized_return=(ret - low) / (high - low) if high > low else np.nan,
                            episodes=len(value["returns"]), step_ms=1e3 * value["step_s"])  # fmt: skip
-                if method == "gpi":
+                if method.startswith("gpi"):
                     row.update(train_frames=args.num_base * args.frames,
                                train_s=sum(r["train_s"] for r in base_s + sac_s if r))  # fmt: skip
                 if method == "sac_per_reward":
@@ -285,7 +313,7 @@ def summary_rows(rows) -> list[dict]:
             )
             row = dict(env=env, method=method, rewards=len(per), median_normalized=med,
                        iqr_lo=lo, iqr_hi=hi, undefined=int((~np.isfinite(values)).sum()))  # fmt: skip
-            if method == "gpi" and "best_base" in by:
+            if method.startswith("gpi") and "best_base" in by:
                 common = [k for k in per if k in by["best_base"]]
                 row["wins_over_best_base"] = sum(
                     per[k]["return"] >= by["best_base"][k]["return"] for k in common
@@ -304,10 +332,13 @@ def plot(rows, path: Path) -> None:
     envs = list(dict.fromkeys(r["env"] for r in rows))
     fig, axes = plt.subplots(1, len(envs), figsize=(5 * len(envs), 3.2), squeeze=False)
     for ax, env in zip(axes[0], envs, strict=True):
-        for i, method in enumerate(("gpi", "best_base", "sac_per_reward")):
+        shown = [m for m in ("gpi", "gpi_states", "best_base", "sac_per_reward")
+                 if any(r["method"] == m for r in rows)]  # fmt: skip
+        width = 0.8 / len(shown)
+        for i, method in enumerate(shown):
             pts = [r for r in rows if r["env"] == env and r["method"] == method]
-            ax.bar([r["reward"] + (i - 1) * 0.27 for r in pts],
-                   [r["normalized_return"] for r in pts], width=0.27, label=method)  # fmt: skip
+            ax.bar([r["reward"] + (i - (len(shown) - 1) / 2) * width for r in pts],
+                   [r["normalized_return"] for r in pts], width=width, label=method)  # fmt: skip
         ax.axhline(0.0, color="gray", lw=0.8)
         ax.set(title=env, xlabel="held-out reward", ylabel="normalised return")
         ax.legend(fontsize=7)
