@@ -43,6 +43,12 @@ def test_gpi_smoke_writes_the_table_and_resumes(tmp_path, one_ray_instance):
         wins = next(s for s in summary if s["method"] == method)["wins_over_best_base"]
         assert 0 <= int(wins) <= 2
     assert (out / "per_reward.png").stat().st_size > 0
+    goals = list(csv.DictReader(open(out / "goals.csv")))
+    assert [(g["split"], g["index"]) for g in goals] == [
+        ("train", "0"), ("train", "1"), ("held_out", "0"), ("held_out", "1")
+    ]  # fmt: skip
+    held = {g["index"]: g for g in goals if g["split"] == "held_out"}
+    assert all(r["goal_x"] == held[r["reward"]]["x"] for r in rows)
     stamps = {p.name: p.stat().st_mtime_ns for p in (out / "records").iterdir()}
     gpi.main(["--smoke", "--out", str(out), "--workers", "1"])  # resumes: nothing again
     assert {p.name: p.stat().st_mtime_ns for p in (out / "records").iterdir()} == stamps

@@ -26,7 +26,8 @@ Normalised return: (R − R_random) / (R_sac_per_reward − R_random). Every tas
 under ``--out`` (a killed run resumes); the SAC runs' checkpoints and the γ-model files stay
 out of git. Outputs: ``table.csv`` (env, reward, method, return, normalized_return, episodes,
 ...), ``summary.csv`` (median and quartiles over the rewards, wins of GPI over the best base
-policy), ``per_reward.png``, ``meta.json``. Results: ``docs/results/gpi.md``.
+policy), ``goals.csv`` (the base policies' and the held-out rewards' goals), ``per_reward.png``,
+``meta.json``. Results: ``docs/results/gpi.md``.
 
     python -m benchmarks.transfer.gpi                  # Pendulum and Reacher (hours on 2 cores)
     python -m benchmarks.transfer.gpi --smoke          # tiny (tests)
@@ -264,6 +265,7 @@ def table_rows(args, envs) -> list[dict]:
     reward are left out until its random and per-reward SAC returns exist."""
     rows = []
     for env in envs:
+        held_out = goals_for(env, args.num_goals, HELD_OUT_SEED)
         base_s = [
             read_json(_record(args, f"{env}_base{i}_model.json")) for i in range(args.num_base)
         ]
@@ -282,7 +284,8 @@ def table_rows(args, envs) -> list[dict]:
                 # undefined where per-reward SAC does not beat random (no scale to normalise by)
                 row = dict(env=env, reward=k, method=method, **{"return": ret},
                            normalized_return=(ret - low) / (high - low) if high > low else np.nan,
-                           episodes=len(value["returns"]), step_ms=1e3 * value["step_s"])  # fmt: skip
+                           episodes=len(value["returns"]), step_ms=1e3 * value["step_s"],
+                           goal_x=float(held_out[k, 0]), goal_y=float(held_out[k, 1]))  # fmt: skip
                 if method.startswith("gpi"):
                     row.update(train_frames=args.num_base * args.frames,
                                train_s=sum(r["train_s"] for r in base_s + sac_s if r))  # fmt: skip
@@ -294,6 +297,18 @@ def table_rows(args, envs) -> list[dict]:
                 if method == "best_base":
                     row["best"] = value["best"]
                 rows.append(row)
+    return rows
+
+
+def goal_rows(args, envs) -> list[dict]:
+    """``goals.csv``: every goal of the run, the base policies' (``train``, seed
+    ``--train-goal-seed``) and the held-out rewards' (``held_out``, seed 0)."""
+    rows = []
+    for env in envs:
+        for split, seed, n in (("train", args.train_goal_seed, args.num_base),
+                               ("held_out", HELD_OUT_SEED, args.num_goals)):  # fmt: skip
+            rows += [dict(env=env, split=split, index=i, x=float(g[0]), y=float(g[1]))
+                     for i, g in enumerate(goals_for(env, n, seed))]  # fmt: skip
     return rows
 
 
@@ -360,6 +375,7 @@ def main(argv=None):
     summary = summary_rows(rows)
     write_csv(Path(args.out, "table.csv"), rows)
     write_csv(Path(args.out, "summary.csv"), summary)
+    write_csv(Path(args.out, "goals.csv"), goal_rows(args, envs))
     plot(rows, Path(args.out, "per_reward.png"))
     for s in summary:
         print(f"{s['env']:9s} {s['method']:15s} median normalised return "
