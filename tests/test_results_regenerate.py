@@ -151,3 +151,17 @@ def test_control_verdicts_regenerate_and_the_page_quotes_them(tmp_path, folder):
         page = (RESULTS / "control.md").read_text()
         quoted = page.split("<!-- verdicts: control/evidence/verdicts.md -->\n")[1]
         assert quoted.split("<!-- /verdicts -->")[0] == (committed / "verdicts.md").read_text()
+
+
+@pytest.mark.parametrize("folder,options", [("gpi", []), ("gpi_g0.99", ["--model-gamma", "0.99"])])
+def test_gpi_tables_regenerate_from_the_committed_records(tmp_path, folder, options):
+    """The GPI tables from the committed task records, with ``--analyse-only``."""
+    from benchmarks.transfer.gpi import main as gpi
+
+    committed = RESULTS / folder
+    (tmp_path / "records").mkdir()
+    for path in (committed / "records").glob("*.json"):
+        (tmp_path / "records" / path.name).write_bytes(path.read_bytes())
+    gpi([*options, "--analyse-only", "--out", str(tmp_path)])
+    for name in ("table.csv", "summary.csv", "goals.csv"):
+        assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
