@@ -165,3 +165,27 @@ def test_gpi_tables_regenerate_from_the_committed_records(tmp_path, folder, opti
     gpi([*options, "--analyse-only", "--out", str(tmp_path)])
     for name in ("table.csv", "summary.csv", "goals.csv"):
         assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
+
+
+def test_prediction_reproduction_matches_the_committed_run():
+    """The Reacher re-run on a fresh clone equals the committed prediction run: every metric to
+    a relative 1e-5 (distances in float32), training seconds aside; summary.md's rows alike."""
+    committed = RESULTS / "prediction" / "converged"
+    again = RESULTS / "prediction" / "reproduction_reacher"
+
+    def rows(path):
+        with open(path) as f:
+            return {(r["env"], r["gamma"], r["model"], r["start"]): r for r in csv.DictReader(f)}
+
+    new = rows(again / "metrics.csv")
+    old = {k: r for k, r in rows(committed / "metrics.csv").items() if k[0] == "reacher"}
+    assert set(new) == set(old) and len(new) == 256
+    for key, row in new.items():
+        for column, value in row.items():
+            if column != "train_seconds" and value != old[key][column]:
+                assert float(value) == pytest.approx(float(old[key][column]), rel=1e-5), (key, column)
+
+    def reacher_lines(path):
+        return [line for line in path.read_text().splitlines() if "reacher" in line]
+
+    assert reacher_lines(again / "summary.md") == reacher_lines(committed / "summary.md")
