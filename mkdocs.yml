@@ -25,6 +25,7 @@ nav:
       - Learning curves at γ = 0.99: results/learning_curves.md
       - Speed: results/speed.md
       - Reward transfer: results/reward_transfer.md
+      - Acting on any reward (GPI): results/gpi.md
   - Ablations: ablations.md
   - API:
       - functional: api/functional.md
