@@ -20,8 +20,8 @@ def test_gpi_smoke_writes_the_table_and_resumes(tmp_path, one_ray_instance):
     rows = list(csv.DictReader(open(out / "table.csv")))
     assert {"env", "reward", "method", "return", "normalized_return", "episodes"} <= set(rows[0])
     methods = {r["method"] for r in rows}
-    assert methods == {"gpi", "gpi_states", "best_base", "random", "sac_per_reward", "base_0",
-                       "base_1"}  # fmt: skip
+    assert methods == {"gpi", "gpi_states", "gpi_modes", "gpi_states_modes", "best_base",
+                       "random", "sac_per_reward", "base_0", "base_1"}  # fmt: skip
     for k in ("0", "1"):
         per = {r["method"]: r for r in rows if r["reward"] == k}
         record = json.loads((out / "records" / f"pendulum_r{k}.json").read_text())
@@ -39,7 +39,7 @@ def test_gpi_smoke_writes_the_table_and_resumes(tmp_path, one_ray_instance):
         # the same seeded starts for every method: random's returns are the env's own
         assert len(record["random"]["returns"]) == 2
     summary = list(csv.DictReader(open(out / "summary.csv")))
-    for method in ("gpi", "gpi_states"):
+    for method in ("gpi", "gpi_states", "gpi_modes", "gpi_states_modes"):
         wins = next(s for s in summary if s["method"] == method)["wins_over_best_base"]
         assert 0 <= int(wins) <= 2
     assert (out / "per_reward.png").stat().st_size > 0

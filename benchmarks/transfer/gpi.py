@@ -16,7 +16,8 @@ never used for a choice. Per reward, the mean return (the episode's sum of that 
 - ``gpi_states`` (``--variants states``): the same with each γ-model's samples kept on its
   buffer's support and the env's valid states
   (:func:`~benchmarks.prediction.models.support_model` with ``state=True``: Reacher's target
-  held, its fingertip from the joint angles);
+  held, its fingertip from the joint angles); ``gpi_modes``, ``gpi_states_modes``
+  (``modes``, ``states_modes``): each policy's mode alone as its candidate;
 - ``base_<i>``: each base policy alone (its mode); ``best_base``: the best of them per reward
   (an oracle choice: it needs every base policy's return on the new reward);
 - ``random``: uniform random actions;
@@ -68,7 +69,8 @@ from benchmarks.transfer.rewards import goals_for  # noqa: E402
 from torchrl_gamma import GPIPolicy  # noqa: E402
 
 HELD_OUT_SEED = 0  # the reward transfer benchmark's held-out goals
-VARIANTS = {"states": "gpi_states"}  # --variants: the GPI variants' methods
+# --variants: the GPI variants' methods (modes: each policy's mode alone as its candidate)
+VARIANTS = {"states": "gpi_states", "modes": "gpi_modes", "states_modes": "gpi_states_modes"}
 VALIDATION_SEED = 1  # the prediction benchmark's validation goals
 
 
@@ -90,7 +92,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--candidates", type=int, default=4, help="sampled actions per policy")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--variants", default="states",
+        "--variants", default="states,modes,states_modes",
         help=f"GPI variants besides gpi, comma list of {sorted(VARIANTS)} ('' for none)",
     )  # fmt: skip
     parser.add_argument("--out", default=str(ROOT / "docs" / "results" / "gpi"))
@@ -213,17 +215,22 @@ def evaluate(env, index, args) -> dict:
               for i in range(args.num_base)]  # fmt: skip
     goal = goals_for(env, args.num_goals, HELD_OUT_SEED)[index]
 
-    def gpi(gamma_models):
+    def gpi(gamma_models, candidates=args.candidates):
         return GPIPolicy(
             list(zip(bases, gamma_models, strict=True)), goal_reward_module(env, goal),
             model_gamma=args.model_gamma, num_samples=args.samples,
-            num_candidates=args.candidates,
+            num_candidates=candidates,
         )  # fmt: skip
+
+    def on_states():
+        return [support_model(m, env, data, state=True)
+                for m, (_, data, _) in zip(models, trained, strict=True)]  # fmt: skip
 
     makers = {
         "gpi": lambda: gpi(models),
-        "gpi_states": lambda: gpi([support_model(m, env, data, state=True)
-                                   for m, (_, data, _) in zip(models, trained, strict=True)]),
+        "gpi_states": lambda: gpi(on_states()),
+        "gpi_modes": lambda: gpi(models, candidates=0),
+        "gpi_states_modes": lambda: gpi(on_states(), candidates=0),
         "random": lambda: None,
         "sac_per_reward": lambda: _policy(env, HELD_OUT_SEED, index, args.num_goals, args)[0],
         **{f"base_{i}": (lambda a=actor: a) for i, actor in enumerate(bases)},
@@ -347,7 +354,7 @@ def plot(rows, path: Path) -> None:
     envs = list(dict.fromkeys(r["env"] for r in rows))
     fig, axes = plt.subplots(1, len(envs), figsize=(5 * len(envs), 3.2), squeeze=False)
     for ax, env in zip(axes[0], envs, strict=True):
-        shown = [m for m in ("gpi", "gpi_states", "best_base", "sac_per_reward")
+        shown = [m for m in ("gpi", "gpi_states", "gpi_states_modes", "best_base", "sac_per_reward")
                  if any(r["method"] == m for r in rows)]  # fmt: skip
         width = 0.8 / len(shown)
         for i, method in enumerate(shown):
