@@ -15,9 +15,10 @@ from benchmarks.transfer.reward_transfer import main as transfer
 RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
 
 
-def same_numbers(ours: Path, committed: Path) -> None:
+def same_numbers(ours: Path, committed: Path, rel: float = 0.0) -> None:
     """The two CSVs hold the same rows, and ours every committed column (a folder written before
-    a column was added lacks it), numbers equal as numbers (0 or 0.0, NaN as NaN)."""
+    a column was added lacks it), numbers equal as numbers (0 or 0.0, NaN as NaN) — to a
+    relative ``rel`` where a statistic sums floats in an order numpy versions may change."""
 
     def rows(path):
         with open(path) as f:
@@ -30,7 +31,8 @@ def same_numbers(ours: Path, committed: Path) -> None:
             if x[key] == y[key]:
                 continue
             u, v = float(x[key]), float(y[key])
-            assert u == v or (math.isnan(u) and math.isnan(v)), (committed, key, x[key], y[key])
+            same = u == pytest.approx(v, rel=rel, abs=0) if rel else u == v
+            assert same or (math.isnan(u) and math.isnan(v)), (committed, key, x[key], y[key])
 
 
 @pytest.mark.slow
@@ -105,8 +107,10 @@ def test_learning_curve_tables_regenerate_from_the_committed_cells(tmp_path):
     for path in (committed / "cells").glob("*.json"):
         (tmp_path / "cells" / path.name).write_bytes(path.read_bytes())
     curves(["--critic-taus", "0.05", "--analyse-only", "--out", str(tmp_path)])
-    for name in ("rules.csv", "rule_summary.csv", "curves.csv", "critics.csv", "rules.md"):
+    for name in ("rules.csv", "curves.csv", "critics.csv", "rules.md"):
         assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
+    # geometric means over curves: the last digit follows numpy's summation order
+    same_numbers(tmp_path / "rule_summary.csv", committed / "rule_summary.csv", rel=1e-12)
 
 
 def test_prediction_page_tables_and_verdicts_regenerate(tmp_path):
@@ -123,17 +127,16 @@ def test_prediction_page_tables_and_verdicts_regenerate(tmp_path):
     (tmp_path / "v").mkdir()
     (tmp_path / "v" / "metrics.csv").write_bytes((converged / "metrics.csv").read_bytes())
     verdicts(["prediction", str(tmp_path / "v")])
-    assert (tmp_path / "v" / "verdicts.csv").read_bytes() == (
-        converged / "verdicts.csv"
-    ).read_bytes()
+    # bootstrap medians of ratios: the last digit follows numpy's summation order
+    same_numbers(tmp_path / "v" / "verdicts.csv", converged / "verdicts.csv", rel=1e-12)
     for folder in ("reward_transfer", "reward_transfer_tau"):
         (tmp_path / folder).mkdir()
         src = RESULTS / folder / "per_reward.csv"
         (tmp_path / folder / "per_reward.csv").write_bytes(src.read_bytes())
     verdicts(["transfer", str(tmp_path / "reward_transfer"), "--with",
               str(tmp_path / "reward_transfer_tau")])  # fmt: skip
-    committed = (RESULTS / "reward_transfer" / "verdicts.csv").read_bytes()
-    assert (tmp_path / "reward_transfer" / "verdicts.csv").read_bytes() == committed
+    same_numbers(tmp_path / "reward_transfer" / "verdicts.csv",
+                 RESULTS / "reward_transfer" / "verdicts.csv", rel=1e-12)  # fmt: skip
 
 
 @pytest.mark.parametrize("folder", ["evidence", "evidence_mc30k", "evidence_acrobot20k"])
@@ -153,7 +156,9 @@ def test_control_verdicts_regenerate_and_the_page_quotes_them(tmp_path, folder):
         assert quoted.split("<!-- /verdicts -->")[0] == (committed / "verdicts.md").read_text()
 
 
-@pytest.mark.parametrize("folder,options", [("gpi", []), ("gpi_g0.99", ["--model-gamma", "0.99"])])
+@pytest.mark.parametrize(
+    "folder,options", [("gpi", []), ("gpi_g0.99", ["--model-gamma", "0.99", "--envs", "pendulum"])]
+)
 def test_gpi_tables_regenerate_from_the_committed_records(tmp_path, folder, options):
     """The GPI tables from the committed task records, with ``--analyse-only``."""
     from benchmarks.transfer.gpi import main as gpi
@@ -183,7 +188,10 @@ def test_prediction_reproduction_matches_the_committed_run():
     for key, row in new.items():
         for column, value in row.items():
             if column != "train_seconds" and value != old[key][column]:
-                assert float(value) == pytest.approx(float(old[key][column]), rel=1e-5), (key, column)
+                assert float(value) == pytest.approx(float(old[key][column]), rel=1e-5), (
+                    key,
+                    column,
+                )
 
     def reacher_lines(path):
         return [line for line in path.read_text().splitlines() if "reacher" in line]
