@@ -69,9 +69,9 @@ from benchmarks.transfer.rewards import goals_for  # noqa: E402
 from torchrl_gamma import GPIPolicy  # noqa: E402
 
 HELD_OUT_SEED = 0  # the reward transfer benchmark's held-out goals
+VALIDATION_SEED = 1  # the prediction benchmark's validation goals
 # --variants: the GPI variants' methods (modes: each policy's mode alone as its candidate)
 VARIANTS = {"states": "gpi_states", "modes": "gpi_modes", "states_modes": "gpi_states_modes"}
-VALIDATION_SEED = 1  # the prediction benchmark's validation goals
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -193,7 +193,7 @@ def _episodes(env_name, policy, episodes, seed, max_steps):
 
 
 def methods(args) -> list[str]:
-    variants = [VARIANTS[v] for v in filter(None, getattr(args, "variants", "").split(","))]
+    variants = [VARIANTS[v] for v in filter(None, args.variants.split(","))]
     return ["gpi", *variants, "random", "sac_per_reward",
             *(f"base_{i}" for i in range(args.num_base))]  # fmt: skip
 

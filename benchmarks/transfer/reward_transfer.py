@@ -198,12 +198,12 @@ def main(argv=None):
                 "gamma_model_fm_val=fm_td2@w256x3m2g"
             )
         labels[method] = label
-    budget = f"gamma_model_{args.budget_model}"
-    if args.critics and not all(trains_at(labels.get(budget, ""), g) for g in gammas):
+    budget = labels.get(f"gamma_model_{args.budget_model}")  # the critics' budget's label
+    if args.critics and not (budget and all(trains_at(budget, g) for g in gammas)):
         raise SystemExit(
-            f"the critics' budget is the {budget} model's training time (--budget-model), and "
-            f"this run does not train it in every cell ({labels.get(budget)!r}); name one, or "
-            "--no-critics"
+            f"the critics' budget is the gamma_model_{args.budget_model} model's training time "
+            f"(--budget-model), and this run does not train it in every cell ({budget!r}); "
+            "name one, or --no-critics"
         )
     cells = [(env, g) for env in envs for g in gammas]
     composed_to = composition_targets(args, gammas)
@@ -237,7 +237,6 @@ def main(argv=None):
             for (fn, job), result in run_tasks(_call, jobs):  # keys: (task, env, γ[, label])
                 done[(fn.__name__, *job[:2], *job[2:3] * (fn is train_gamma_model))] = result
                 _progress(t0, fn, job)
-            budget = labels.get(budget)
             chunks = critic_chunks(1 + args.num_goals, args.critic_chunk)
             # the γ-models' evaluations first: their model files are not kept with the results
             jobs = [(evaluate_gamma_model, (*cell, label, pargs, args, None, s))
@@ -246,7 +245,7 @@ def main(argv=None):
             jobs += [(evaluate_gamma_model, (env, g, label, pargs, args, args.compose_from, s))
                      for env in envs for g in composed_to for method, label in labels.items()
                      if method in composing for s in supports_of(method)]  # fmt: skip
-            for cell in cells * args.critics:
+            for cell in cells if args.critics else []:
                 reference = done[("train_gamma_model", *cell, budget)]
                 unit = done[("critic_unit", *cell)]
                 jobs += [(evaluate_critics, (*cell, "separate", pargs, args, reference, unit, c))

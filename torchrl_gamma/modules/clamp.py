@@ -111,7 +111,6 @@ class ClampedGammaModel(GammaModelModule):
                     f"constant_dims {self.constant_dims} are copied from the conditioning "
                     "states: pass them as project(x, observation)"
                 )
-            dims = self.constant_dims
-            x = x.clone()
+            dims = self.constant_dims  # x is the clamp's own new tensor: written in place
             x[..., dims] = observation[..., dims].to(x).expand(*x.shape[:-1], len(dims))
         return x if self.derived is None else self.derived(x)
