@@ -201,6 +201,26 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
         assert {k: v for k, v in longer.items() if k not in own} == {
             k: v for k, v in evidence.items() if k not in own
         }
+    # the ceiling and γ-MVE on n-step windows: the evidence protocol's budget and overrides;
+    # the ceiling reads the evidence sweep's references (same overrides, so their runs are reused)
+    ceiling, select = compare.load("oracle_ceiling"), compare.load("gmve_nstep_select")
+    for p in (ceiling, select):
+        assert {k: v for k, v in p.items() if k not in (*own, "seeds")} == {
+            k: v for k, v in evidence.items() if k not in (*own, "seeds")
+        }
+    assert ceiling["envs"] == ["mountaincar", "acrobot"] and ceiling["seeds"] == [0, 1, 2, 3, 4]
+    assert ceiling["wall_runs"] == {"sac_wall": [0], "sac_wall3": [0]}
+    for method in ("sac", "gmve", "nstep"):
+        assert plan_run(ceiling, "acrobot", method, 3, 10_000, tmp_path).overrides == plan_run(
+            evidence, "acrobot", method, 3, 10_000, tmp_path
+        ).overrides
+    for method, paper_target in [("gmve_default_oracle", False), ("gmve_paper_oracle", True)]:
+        oracle = plan_run(ceiling, "mountaincar", method, 0, 10_000, tmp_path)
+        assert oracle.config == "sac_gmve" and "gamma_model=simulator" in oracle.overrides
+        assert ("gmve.horizon_weighting=last" in oracle.overrides) == paper_target
+    assert select["methods"] == ["gmve_nstep3", "gmve_nstep5"] and select["seeds"] == [0, 1]
+    n3 = plan_run(select, "pendulum", "gmve_nstep3", 0, 10_000, tmp_path)
+    assert n3.config == "sac_gmve" and "optim.nstep=3" in n3.overrides
 
 
 def test_protocols_name_the_fix_when_they_are_wrong(tmp_path):
