@@ -211,9 +211,10 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
     assert ceiling["envs"] == ["mountaincar", "acrobot"] and ceiling["seeds"] == [0, 1, 2, 3, 4]
     assert ceiling["wall_runs"] == {"sac_wall": [0], "sac_wall3": [0]}
     for method in ("sac", "gmve", "nstep"):
-        assert plan_run(ceiling, "acrobot", method, 3, 10_000, tmp_path).overrides == plan_run(
-            evidence, "acrobot", method, 3, 10_000, tmp_path
-        ).overrides
+        assert (
+            plan_run(ceiling, "acrobot", method, 3, 10_000, tmp_path).overrides
+            == plan_run(evidence, "acrobot", method, 3, 10_000, tmp_path).overrides
+        )
     for method, paper_target in [("gmve_default_oracle", False), ("gmve_paper_oracle", True)]:
         oracle = plan_run(ceiling, "mountaincar", method, 0, 10_000, tmp_path)
         assert oracle.config == "sac_gmve" and "gamma_model=simulator" in oracle.overrides
