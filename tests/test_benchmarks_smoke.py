@@ -219,7 +219,9 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
         oracle = plan_run(ceiling, "mountaincar", method, 0, 10_000, tmp_path)
         assert oracle.config == "sac_gmve" and "gamma_model=simulator" in oracle.overrides
         assert ("gmve.horizon_weighting=last" in oracle.overrides) == paper_target
-    assert select["methods"] == ["gmve_nstep3", "gmve_nstep5"] and select["seeds"] == [0, 1]
+    assert select["methods"] == ["sac", "nstep", "gmve_nstep3", "gmve_nstep5"] and select[
+        "seeds"
+    ] == [0, 1]
     n3 = plan_run(select, "pendulum", "gmve_nstep3", 0, 10_000, tmp_path)
     assert n3.config == "sac_gmve" and "optim.nstep=3" in n3.overrides
 

@@ -37,16 +37,24 @@ def same_numbers(ours: Path, committed: Path, rel: float = 0.0) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "protocol,folder",
+    "protocol,folder,runs",
     [
-        ("evidence", "evidence"),
-        ("evidence_mc30k", "evidence_mc30k"),
-        ("evidence_acrobot20k", "evidence_acrobot20k"),
+        ("evidence", "evidence", "evidence"),
+        ("evidence_mc30k", "evidence_mc30k", "evidence_mc30k"),
+        ("evidence_acrobot20k", "evidence_acrobot20k", "evidence_acrobot20k"),
+        # the ceiling's runs sit beside the evidence sweep's references in its run folder
+        ("oracle_ceiling", "oracle_ceiling", "evidence"),
     ],
 )
-def test_control_tables_regenerate_from_the_committed_runs(tmp_path, protocol, folder):
+def test_control_tables_regenerate_from_the_committed_runs(tmp_path, protocol, folder, runs):
     committed = RESULTS / "control" / folder
-    argv = ["--protocol", protocol, "--analyse-only", "--runs", str(committed / "runs")]
+    argv = [
+        "--protocol",
+        protocol,
+        "--analyse-only",
+        "--runs",
+        str(RESULTS / "control" / runs / "runs"),
+    ]
     control([*argv, "--out", str(tmp_path)])
     for name in ("table.csv", "table.md", "curves.csv", "runs.csv"):
         assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
@@ -139,10 +147,12 @@ def test_prediction_page_tables_and_verdicts_regenerate(tmp_path):
                  RESULTS / "reward_transfer" / "verdicts.csv", rel=1e-12)  # fmt: skip
 
 
-@pytest.mark.parametrize("folder", ["evidence", "evidence_mc30k", "evidence_acrobot20k"])
+@pytest.mark.parametrize(
+    "folder", ["evidence", "evidence_mc30k", "evidence_acrobot20k", "oracle_ceiling"]
+)
 def test_control_verdicts_regenerate_and_the_page_quotes_them(tmp_path, folder):
     """The control verdicts (one rule on the AUC intervals) from the committed table.csv, byte
-    for byte; the control page quotes the evidence sweep's table verbatim."""
+    for byte; the control page quotes the evidence sweep's and the ceiling's verbatim."""
     from benchmarks.control.verdicts import main as control_verdicts
 
     committed = RESULTS / "control" / folder
@@ -150,9 +160,9 @@ def test_control_verdicts_regenerate_and_the_page_quotes_them(tmp_path, folder):
     control_verdicts([str(tmp_path)])
     for name in ("verdicts.csv", "verdicts.md"):
         assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
-    if folder == "evidence":
+    if folder in ("evidence", "oracle_ceiling"):
         page = (RESULTS / "control.md").read_text()
-        quoted = page.split("<!-- verdicts: control/evidence/verdicts.md -->\n")[1]
+        quoted = page.split(f"<!-- verdicts: control/{folder}/verdicts.md -->\n")[1]
         assert quoted.split("<!-- /verdicts -->")[0] == (committed / "verdicts.md").read_text()
 
 
