@@ -65,6 +65,14 @@ ABLATIONS = {
     "gmve_default_oracle": ("sac_gmve", ["gamma_model=simulator"]),
     "gmve_paper_oracle": ("sac_gmve", paper("gamma_model=simulator")),
     "sac_wall3": ("sac", []),  # beside the ceiling study
+    # ... with γ-MVE targets from the first update: the exact model needs no TD(0) warm-up,
+    # and n-step SAC's lead on Acrobot is built while the ceiling's rows still train on TD(0)
+    # (protocols/oracle_ceiling_now.yaml)
+    "gmve_paper_oracle_now": (
+        "sac_gmve",
+        paper("gamma_model=simulator", "gmve.warmup_updates=0"),
+    ),
+    "sac_wall4": ("sac", []),  # beside gmve_paper_oracle_now
     # SAC again beside the methods of a later sweep: wall times compare only runs of one sweep
     # (``benchmarks.control.methods.WALL_BASELINE``)
     "sac_wall": ("sac", []),  # beside nstep

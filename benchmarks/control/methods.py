@@ -55,6 +55,8 @@ WALL_BASELINE = {
     "gmve_default_oracle": "sac_wall3",
     "gmve_paper_oracle": "sac_wall3",
     "sac_wall3": "sac_wall3",
+    "gmve_paper_oracle_now": "sac_wall4",
+    "sac_wall4": "sac_wall4",
 }
 
 
