@@ -116,7 +116,7 @@ def test_the_benchmarks_doctests_pass():
     import importlib
 
     names = ["common.stats", "common.protocols", "common.meta", "common.recipe_config"]
-    names += ["control.methods", "control.runs", "prediction.convergence"]
+    names += ["control.methods", "control.runs", "control.verdicts", "prediction.convergence"]
     for name in names:
         module = importlib.import_module(f"benchmarks.{name}")
         failed, tried = doctest.testmod(module, optionflags=doctest.ELLIPSIS)

@@ -73,6 +73,7 @@ ABLATIONS = {
         paper("gamma_model=simulator", "gmve.warmup_updates=0"),
     ),
     "sac_wall4": ("sac", []),  # beside gmve_paper_oracle_now
+    "sac_wall5": ("sac", []),  # beside gmve_nstep
     # SAC again beside the methods of a later sweep: wall times compare only runs of one sweep
     # (``benchmarks.control.methods.WALL_BASELINE``)
     "sac_wall": ("sac", []),  # beside nstep

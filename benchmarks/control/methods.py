@@ -57,6 +57,8 @@ WALL_BASELINE = {
     "sac_wall3": "sac_wall3",
     "gmve_paper_oracle_now": "sac_wall4",
     "sac_wall4": "sac_wall4",
+    "gmve_nstep": "sac_wall5",
+    "sac_wall5": "sac_wall5",
 }
 
 

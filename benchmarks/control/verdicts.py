@@ -11,7 +11,9 @@ single-seed timing rows (``sac_wall*``) are left out.
 
     python -m benchmarks.control.verdicts docs/results/control/evidence
 
-writes ``verdicts.csv`` and ``verdicts.md`` there (the control page quotes ``verdicts.md``).
+writes ``verdicts.csv`` and ``verdicts.md`` there (the control page quotes ``verdicts.md``);
+``--goal gmve_nstep`` adds ``goal.md``: whether that method reaches the γ-MVE goal against
+n-step SAC (:func:`goal`).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from pathlib import Path
 from benchmarks.common.csvio import read_rows, write_csv
 from benchmarks.common.meta import write_meta
 
-__all__ = ["REFERENCES", "control_verdicts", "markdown", "verdict"]
+__all__ = ["REFERENCES", "control_verdicts", "goal", "goal_markdown", "markdown", "verdict"]
 
 REFERENCES = ("sac", "gmve", "nstep")
 TEXT = ("env", "method", "threshold_on", "reached", "baseline", "wall_base")  # table.csv's
@@ -85,10 +87,59 @@ def markdown(verdicts: list[dict]) -> str:
     return head + "\n".join(lines) + "\n"
 
 
+def goal(verdicts: list[dict], method: str, reference: str = "nstep", max_wall: float = 2.0):
+    """Whether ``method`` reaches the goal against ``reference`` over the envs where both ran:
+    its mean AUC at least the reference's on every env, **ahead** (intervals apart) on at least
+    one, and its wall-time ratio (:func:`control_verdicts`) at most ``max_wall`` on every env.
+
+    Returns ``(rows, failed)``: one row per env (``auc_ok``, ``wall_ok``), and the conditions
+    not met (empty when the goal is reached).
+
+    Example:
+        >>> v = [dict(env="a", method="m", reference="nstep", auc=-9.0, ref_auc=-10.0,
+        ...           verdict="ahead", wall_ratio=1.5)]
+        >>> goal(v, "m")[1]
+        []
+        >>> goal([{**v[0], "verdict": "ties", "wall_ratio": 2.5}], "m")[1]
+        ['ahead of nstep on no env', 'wall time over 2× nstep on a']
+    """
+    rows = [
+        {**v, "auc_ok": v["auc"] >= v["ref_auc"], "wall_ok": v["wall_ratio"] <= max_wall}
+        for v in verdicts
+        if v["method"] == method and v["reference"] == reference
+    ]
+    if not rows:
+        raise SystemExit(f"no verdict of {method!r} against {reference!r} in the table")
+    failed = [f"mean AUC below {reference} on {r['env']}" for r in rows if not r["auc_ok"]]
+    if not any(r["verdict"] == "ahead" for r in rows):
+        failed.append(f"ahead of {reference} on no env")
+    failed += [f"wall time over {max_wall:g}× {reference} on {r['env']}" for r in rows
+               if not r["wall_ok"]]  # fmt: skip
+    return rows, failed
+
+
+def goal_markdown(rows: list[dict], failed: list[str], max_wall: float = 2.0) -> str:
+    """:func:`goal`'s rows as a table and its conclusion as one line."""
+    m, ref = rows[0]["method"], rows[0]["reference"]
+    head = (
+        f"| env | {m} AUC | {ref} AUC | verdict | wall × | AUC ≥ {ref} | wall ≤ {max_wall:g}× |\n"
+        "|---|---|---|---|---|---|---|\n"
+    )
+    yes = {True: "yes", False: "no"}
+    lines = [
+        f"| {r['env']} | {r['auc']:.1f} | {r['ref_auc']:.1f} | {r['verdict']} | "
+        f"{r['wall_ratio']:.2f}× | {yes[bool(r['auc_ok'])]} | {yes[bool(r['wall_ok'])]} |"
+        for r in rows
+    ]
+    end = "**Goal reached.**" if not failed else "**Goal not reached**: " + "; ".join(failed) + "."
+    return head + "\n".join(lines) + "\n\n" + end + "\n"
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", help="a sweep's folder (its table.csv)")
     parser.add_argument("--references", default=",".join(REFERENCES), help="comma list")
+    parser.add_argument("--goal", help="a method: write goal.md (goal() against nstep)")
     args = parser.parse_args(argv)
     folder = Path(args.folder)
     rows = control_verdicts(read_rows(folder / "table.csv", TEXT), args.references.split(","))
@@ -96,6 +147,8 @@ def main(argv=None):
         raise SystemExit(f"no method of {folder / 'table.csv'} has a reference among them")
     write_csv(folder / "verdicts.csv", rows)
     (folder / "verdicts.md").write_text(markdown(rows))
+    if args.goal:
+        (folder / "goal.md").write_text(goal_markdown(*goal(rows, args.goal)))
     write_meta(folder, module="benchmarks.control.verdicts", argv=argv, protocol=None,
                config=vars(args))  # fmt: skip
     print(markdown(rows))
