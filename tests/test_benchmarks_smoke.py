@@ -184,8 +184,10 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
     # n-step SAC is the SAC recipe with 5-step targets; SAC runs again on seed 0 of each env
     nstep = plan_run(evidence, "acrobot", "nstep", 1, 10_000, tmp_path)
     assert nstep.config == "sac" and "optim.nstep=5" in nstep.overrides
-    assert evidence["methods"] == ["sac", "mve", "gmve", "nstep", "gmve_fm2"]
-    assert evidence["wall_runs"] == {"sac_wall": [0], "sac_wall2": [0]}
+    assert evidence["methods"] == ["sac", "mve", "gmve", "nstep", "gmve_fm2", "gmve_nstep"]
+    assert evidence["wall_runs"] == {"sac_wall": [0], "sac_wall2": [0], "sac_wall5": [0]}
+    both = plan_run(evidence, "mountaincar", "gmve_nstep", 2, 10_000, tmp_path)
+    assert both.config == "sac_gmve" and both.overrides[5] == "optim.nstep=3"
     fm2 = plan_run(evidence, "reacher", "gmve_fm2", 1, 10_000, tmp_path).overrides
     assert {"gamma_model=flow_matching", "gamma_model.num_steps=2", "gmve.num_samples=1"} <= set(
         fm2

@@ -41,6 +41,10 @@ METHODS = {
     # docs/results/speed.md puts the cost of the default in its M = 4 rollouts' actor and
     # critic evaluations and in the spline flow's step
     "gmve_fm2": ("sac_gmve", ["gamma_model=flow_matching", "gamma_model.num_steps=2", *PAPER]),
+    # γ-MVE on n-step windows: the recipe's default target at the end of a 3-step window (n = 3
+    # chosen over n = 5 on Pendulum and Acrobot, protocols/gmve_nstep_select.yaml); n-step
+    # targets through the TD(0) warm-up, the γ-model trained on the one-step pairs
+    "gmve_nstep": ("sac_gmve", ["optim.nstep=3"]),
 }
 
 # Wall time compares only runs of one sweep (the machine, what ran beside): each method's
