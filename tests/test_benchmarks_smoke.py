@@ -184,10 +184,8 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
     # n-step SAC is the SAC recipe with 5-step targets; SAC runs again on seed 0 of each env
     nstep = plan_run(evidence, "acrobot", "nstep", 1, 10_000, tmp_path)
     assert nstep.config == "sac" and "optim.nstep=5" in nstep.overrides
-    assert evidence["methods"] == ["sac", "mve", "gmve", "nstep", "gmve_fm2", "gmve_nstep"]
-    assert evidence["wall_runs"] == {"sac_wall": [0], "sac_wall2": [0], "sac_wall5": [0]}
-    both = plan_run(evidence, "mountaincar", "gmve_nstep", 2, 10_000, tmp_path)
-    assert both.config == "sac_gmve" and both.overrides[5] == "optim.nstep=3"
+    assert evidence["methods"] == ["sac", "mve", "gmve", "nstep", "gmve_fm2"]
+    assert evidence["wall_runs"] == {"sac_wall": [0], "sac_wall2": [0]}
     fm2 = plan_run(evidence, "reacher", "gmve_fm2", 1, 10_000, tmp_path).overrides
     assert {"gamma_model=flow_matching", "gamma_model.num_steps=2", "gmve.num_samples=1"} <= set(
         fm2
@@ -204,9 +202,11 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
             k: v for k, v in evidence.items() if k not in own
         }
     # the ceiling and γ-MVE on n-step windows: the evidence protocol's budget and overrides;
-    # the ceiling reads the evidence sweep's references (same overrides, so their runs are reused)
+    # the ceiling and gmve_nstep read the evidence sweep's references (same overrides, so their
+    # runs are reused)
     ceiling, select = compare.load("oracle_ceiling"), compare.load("gmve_nstep_select")
-    for p in (ceiling, select):
+    both = compare.load("gmve_nstep")
+    for p in (ceiling, select, both):
         assert {k: v for k, v in p.items() if k not in (*own, "seeds")} == {
             k: v for k, v in evidence.items() if k not in (*own, "seeds")
         }
@@ -226,6 +226,16 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
     ] == [0, 1]
     n3 = plan_run(select, "pendulum", "gmve_nstep3", 0, 10_000, tmp_path)
     assert n3.config == "sac_gmve" and "optim.nstep=3" in n3.overrides
+    assert both["envs"] == evidence["envs"] and both["seeds"] == evidence["seeds"]
+    assert both["methods"] == ["sac", "gmve", "nstep", "gmve_nstep"]
+    assert both["wall_runs"] == {"sac_wall": [0], "sac_wall5": [0]}
+    # the chosen n; the same overrides as the selection's label, so its runs are that label's
+    chosen = plan_run(both, "mountaincar", "gmve_nstep", 2, 10_000, tmp_path)
+    assert chosen.config == "sac_gmve" and chosen.overrides[5] == "optim.nstep=3"
+    assert (
+        chosen.overrides
+        == plan_run(select, "mountaincar", "gmve_nstep3", 2, 10_000, tmp_path).overrides
+    )
 
 
 def test_protocols_name_the_fix_when_they_are_wrong(tmp_path):

@@ -1,17 +1,17 @@
 # The default: the table of docs/results/control.md ("Four envs, 10,000 steps"), committed
 # with its runs in docs/results/control/evidence/.
 description: >-
-  sac, mve, gmve, n-step SAC, gamma-MVE with a 2-step flow-matching gamma-model and gamma-MVE on
-  3-step windows on Pendulum, MountainCar, Acrobot and Reacher, seeds 0-4, 10,000 environment
-  steps each, the recipe's own gamma-model schedule; only what an env requires is overridden
-  (Reacher's learned reward for gamma-MVE)
+  sac, mve, gmve, n-step SAC and gamma-MVE with a 2-step flow-matching gamma-model on Pendulum,
+  MountainCar, Acrobot and Reacher, seeds 0-4, 10,000 environment steps each, the recipe's own
+  gamma-model schedule; only what an env requires is overridden (Reacher's learned reward for
+  gamma-MVE)
 results: docs/results/control.md
 envs: [pendulum, mountaincar, acrobot, reacher]
-methods: [sac, mve, gmve, nstep, gmve_fm2, gmve_nstep]
-# SAC again, one seed per env, in the sweeps that added nstep, gmve_fm2 and gmve_nstep: the wall
-# times of a table row compare with the SAC runs of its own sweep (benchmarks/control/methods.py:
+methods: [sac, mve, gmve, nstep, gmve_fm2]
+# SAC again, one seed per env, in the sweeps that added nstep and gmve_fm2: the wall times of a
+# table row compare with the SAC runs of its own sweep (benchmarks/control/methods.py:
 # WALL_BASELINE)
-wall_runs: {sac_wall: [0], sac_wall2: [0], sac_wall5: [0]}
+wall_runs: {sac_wall: [0], sac_wall2: [0]}
 sweep: []
 sweep_env: pendulum
 seeds: [0, 1, 2, 3, 4]
