@@ -236,6 +236,16 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
         chosen.overrides
         == plan_run(select, "mountaincar", "gmve_nstep3", 2, 10_000, tmp_path).overrides
     )
+    # the levers on Acrobot: the same windows, the paper's target, exact or 2-step flow-matching
+    levers = compare.load("gmve_nstep_levers")
+    assert levers["envs"] == ["acrobot"] and levers["seeds"] == [0, 1]
+    for method, model in [
+        ("gmve_paper_oracle_nstep", "simulator"),
+        ("gmve_fm2_nstep", "flow_matching"),
+    ]:
+        lever = plan_run(levers, "acrobot", method, 0, 10_000, tmp_path).overrides
+        assert {f"gamma_model={model}", "optim.nstep=3", "gmve.num_samples=1"} <= set(lever)
+        assert "gmve.horizon_weighting=last" in lever
 
 
 def test_protocols_name_the_fix_when_they_are_wrong(tmp_path):

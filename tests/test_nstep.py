@@ -220,6 +220,17 @@ def test_the_gamma_mve_recipe_trains_on_n_step_targets(tmp_path):
     assert summary["counters"]["sac_updates"] > 0
 
 
+def test_the_exact_gamma_model_expands_at_the_end_of_n_step_windows(tmp_path):
+    """gamma_model=simulator with optim.nstep=3 (the combination's ceiling): nothing but SAC
+    trains, and the critics read the windows' ends."""
+    cfg = config("sac_gmve", overrides=["optim.nstep=3", "gamma_model=simulator"], run_dir=tmp_path)
+    summary = train(cfg)
+    assert summary["counters"]["sac_updates"] == 200 and summary["counters"]["gamma_updates"] == 0
+    parts = build_parts(cfg, make_env("pendulum", seed=0), torch.device("cpu"))
+    assert parts.gamma_loss is None
+    assert parts.sac_loss.value_estimator.tensor_keys.terminated == NSTEP_TERMINATED
+
+
 def test_the_sac_recipe_trains_on_n_step_targets(tmp_path):
     summary = train(config("sac", overrides=["optim.nstep=3"], run_dir=tmp_path))
     assert summary["counters"]["sac_updates"] == 200

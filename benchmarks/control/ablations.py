@@ -59,6 +59,15 @@ ABLATIONS = {
     # these (protocols/gmve_nstep_select.yaml)
     "gmve_nstep3": ("sac_gmve", ["optim.nstep=3"]),
     "gmve_nstep5": ("sac_gmve", ["optim.nstep=5"]),
+    # ... the levers on Acrobot, where gmve_nstep trails n-step SAC (protocols/
+    # gmve_nstep_levers.yaml): the exact γ-model with the paper's target on the same 3-step
+    # windows (the combination's ceiling), and the 2-step flow-matching γ-model with the paper's
+    # one-sample value (gmve_fm2's cost: within 2× n-step SAC's wall time)
+    "gmve_paper_oracle_nstep": ("sac_gmve", paper("gamma_model=simulator", "optim.nstep=3")),
+    "gmve_fm2_nstep": (
+        "sac_gmve",
+        ["gamma_model=flow_matching", "gamma_model.num_steps=2", *PAPER, "optim.nstep=3"],
+    ),
     # γ-MVE's ceiling: the exact γ-model (simulation under the live actor) with the recipe's
     # default target and with the paper's (protocols/oracle_ceiling.yaml); the latter is the
     # configuration of ``gmve_oracle`` under the ceiling study's name
