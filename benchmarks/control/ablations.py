@@ -5,7 +5,7 @@ archived tables (``docs/results/archive/``, read on ``docs/ablations.md``) can b
 
 from __future__ import annotations
 
-from benchmarks.control.methods import PAPER, paper
+from benchmarks.control.methods import METHODS, PAPER, paper
 
 # method -> (recipe config, overrides)
 ABLATIONS = {
@@ -64,10 +64,7 @@ ABLATIONS = {
     # windows (the combination's ceiling), and the 2-step flow-matching γ-model with the paper's
     # one-sample value (gmve_fm2's cost: within 2× n-step SAC's wall time)
     "gmve_paper_oracle_nstep": ("sac_gmve", paper("gamma_model=simulator", "optim.nstep=3")),
-    "gmve_fm2_nstep": (
-        "sac_gmve",
-        ["gamma_model=flow_matching", "gamma_model.num_steps=2", *PAPER, "optim.nstep=3"],
-    ),
+    "gmve_fm2_nstep": ("sac_gmve", [*METHODS["gmve_fm2"][1], "optim.nstep=3"]),
     # γ-MVE's ceiling: the exact γ-model (simulation under the live actor) with the recipe's
     # default target and with the paper's (protocols/oracle_ceiling.yaml); the latter is the
     # configuration of ``gmve_oracle`` under the ceiling study's name

@@ -92,8 +92,8 @@ def goal(verdicts: list[dict], method: str, reference: str = "nstep", max_wall: 
     its mean AUC at least the reference's on every env, **ahead** (intervals apart) on at least
     one, and its wall-time ratio (:func:`control_verdicts`) at most ``max_wall`` on every env.
 
-    Returns ``(rows, failed)``: one row per env (``auc_ok``, ``wall_ok``), and the conditions
-    not met (empty when the goal is reached).
+    Returns ``(rows, failed)``: one row per env (``auc_ok``, ``wall_ok``, ``max_wall``), and
+    the conditions not met (empty when the goal is reached).
 
     Example:
         >>> v = [dict(env="a", method="m", reference="nstep", auc=-9.0, ref_auc=-10.0,
@@ -104,7 +104,12 @@ def goal(verdicts: list[dict], method: str, reference: str = "nstep", max_wall: 
         ['ahead of nstep on no env', 'wall time over 2× nstep on a']
     """
     rows = [
-        {**v, "auc_ok": v["auc"] >= v["ref_auc"], "wall_ok": v["wall_ratio"] <= max_wall}
+        {
+            **v,
+            "auc_ok": v["auc"] >= v["ref_auc"],
+            "wall_ok": v["wall_ratio"] <= max_wall,
+            "max_wall": max_wall,
+        }
         for v in verdicts
         if v["method"] == method and v["reference"] == reference
     ]
@@ -118,9 +123,9 @@ def goal(verdicts: list[dict], method: str, reference: str = "nstep", max_wall: 
     return rows, failed
 
 
-def goal_markdown(rows: list[dict], failed: list[str], max_wall: float = 2.0) -> str:
+def goal_markdown(rows: list[dict], failed: list[str]) -> str:
     """:func:`goal`'s rows as a table and its conclusion as one line."""
-    m, ref = rows[0]["method"], rows[0]["reference"]
+    m, ref, max_wall = rows[0]["method"], rows[0]["reference"], rows[0]["max_wall"]
     head = (
         f"| env | {m} AUC | {ref} AUC | verdict | wall × | AUC ≥ {ref} | wall ≤ {max_wall:g}× |\n"
         "|---|---|---|---|---|---|---|\n"
