@@ -239,12 +239,14 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
     # the levers on Acrobot: the same windows, the paper's target, exact or 2-step flow-matching
     levers = compare.load("gmve_nstep_levers")
     assert levers["envs"] == ["acrobot"] and levers["seeds"] == [0, 1]
-    for method, model in [
-        ("gmve_paper_oracle_nstep", "simulator"),
-        ("gmve_fm2_nstep", "flow_matching"),
+    assert levers["wall_runs"] == {"sac_wall": [0], "sac_wall6": [0]}
+    for method, model, n in [
+        ("gmve_paper_oracle_nstep", "simulator", 3),
+        ("gmve_paper_oracle_nstep5", "simulator", 5),
+        ("gmve_fm2_nstep", "flow_matching", 3),
     ]:
         lever = plan_run(levers, "acrobot", method, 0, 10_000, tmp_path).overrides
-        assert {f"gamma_model={model}", "optim.nstep=3", "gmve.num_samples=1"} <= set(lever)
+        assert {f"gamma_model={model}", f"optim.nstep={n}", "gmve.num_samples=1"} <= set(lever)
         assert "gmve.horizon_weighting=last" in lever
 
 

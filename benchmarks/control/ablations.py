@@ -61,9 +61,11 @@ ABLATIONS = {
     "gmve_nstep5": ("sac_gmve", ["optim.nstep=5"]),
     # ... the levers on Acrobot, where gmve_nstep trails n-step SAC (protocols/
     # gmve_nstep_levers.yaml): the exact γ-model with the paper's target on the same 3-step
-    # windows (the combination's ceiling), and the 2-step flow-matching γ-model with the paper's
+    # windows (the combination's ceiling) and on n-step SAC's 5-step windows (whose warm-up
+    # targets are n-step SAC's own), and the 2-step flow-matching γ-model with the paper's
     # one-sample value (gmve_fm2's cost: within 2× n-step SAC's wall time)
     "gmve_paper_oracle_nstep": ("sac_gmve", paper("gamma_model=simulator", "optim.nstep=3")),
+    "gmve_paper_oracle_nstep5": ("sac_gmve", paper("gamma_model=simulator", "optim.nstep=5")),
     "gmve_fm2_nstep": ("sac_gmve", [*METHODS["gmve_fm2"][1], "optim.nstep=3"]),
     # γ-MVE's ceiling: the exact γ-model (simulation under the live actor) with the recipe's
     # default target and with the paper's (protocols/oracle_ceiling.yaml); the latter is the
@@ -80,6 +82,7 @@ ABLATIONS = {
     ),
     "sac_wall4": ("sac", []),  # beside gmve_paper_oracle_now
     "sac_wall5": ("sac", []),  # beside gmve_nstep
+    "sac_wall6": ("sac", []),  # beside gmve_nstep's levers
     # SAC again beside the methods of a later sweep: wall times compare only runs of one sweep
     # (``benchmarks.control.methods.WALL_BASELINE``)
     "sac_wall": ("sac", []),  # beside nstep
