@@ -36,8 +36,9 @@ optim:
   lr: 3.0e-4
   gamma: 0.99             # value discount γ̃
   tau: 0.005              # target critics' Polyak rate
-  nstep: 1                # n-step TD targets for SAC's critics (1: TD(0)); > 1 needs
-                          # value_target=td0 and one local collector worker
+  nstep: 1                # n-step windows for SAC's critics (1: one-step targets); > 1
+                          # needs one local collector worker; with gmve the critics expand
+                          # at the window's end, the models train on the one-step pairs
   alpha_init: 1.0
   loss_function: smooth_l1  # critic regression: l2 (the paper's ½(Q - y)²: fits the target's
                           # mean) | smooth_l1 (TorchRL's default, Huber δ = 1: ±1 gradients once
