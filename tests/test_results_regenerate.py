@@ -44,6 +44,8 @@ def same_numbers(ours: Path, committed: Path, rel: float = 0.0) -> None:
         ("evidence_acrobot20k", "evidence_acrobot20k", "evidence_acrobot20k"),
         # the ceiling's runs sit beside the evidence sweep's references in its run folder
         ("oracle_ceiling", "oracle_ceiling", "evidence"),
+        ("gmve_nstep", "gmve_nstep", "evidence"),
+        ("gmve_nstep_select", "gmve_nstep_select", "gmve_nstep_select"),
     ],
 )
 def test_control_tables_regenerate_from_the_committed_runs(tmp_path, protocol, folder, runs):
@@ -148,19 +150,27 @@ def test_prediction_page_tables_and_verdicts_regenerate(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "folder", ["evidence", "evidence_mc30k", "evidence_acrobot20k", "oracle_ceiling"]
+    "folder,goal",
+    [
+        ("evidence", None),
+        ("evidence_mc30k", None),
+        ("evidence_acrobot20k", None),
+        ("oracle_ceiling", None),
+        ("gmve_nstep", "gmve_nstep"),
+    ],
 )
-def test_control_verdicts_regenerate_and_the_page_quotes_them(tmp_path, folder):
-    """The control verdicts (one rule on the AUC intervals) from the committed table.csv, byte
-    for byte; the control page quotes the evidence sweep's and the ceiling's verbatim."""
+def test_control_verdicts_regenerate_and_the_page_quotes_them(tmp_path, folder, goal):
+    """The control verdicts (one rule on the AUC intervals) and, where a sweep has one, its
+    goal.md, from the committed table.csv, byte for byte; the control page quotes the verdicts
+    of the evidence sweep, the ceiling and γ-MVE on n-step windows verbatim."""
     from benchmarks.control.verdicts import main as control_verdicts
 
     committed = RESULTS / "control" / folder
     (tmp_path / "table.csv").write_bytes((committed / "table.csv").read_bytes())
-    control_verdicts([str(tmp_path)])
-    for name in ("verdicts.csv", "verdicts.md"):
+    control_verdicts([str(tmp_path), *(["--goal", goal] if goal else [])])
+    for name in ("verdicts.csv", "verdicts.md", *(["goal.md"] if goal else [])):
         assert (tmp_path / name).read_bytes() == (committed / name).read_bytes(), name
-    if folder in ("evidence", "oracle_ceiling"):
+    if folder in ("evidence", "oracle_ceiling", "gmve_nstep"):
         page = (RESULTS / "control.md").read_text()
         quoted = page.split(f"<!-- verdicts: control/{folder}/verdicts.md -->\n")[1]
         assert quoted.split("<!-- /verdicts -->")[0] == (committed / "verdicts.md").read_text()
