@@ -66,7 +66,14 @@ ABLATIONS = {
     # one-sample value (gmve_fm2's cost: within 2× n-step SAC's wall time)
     "gmve_paper_oracle_nstep": ("sac_gmve", paper("gamma_model=simulator", "optim.nstep=3")),
     "gmve_paper_oracle_nstep5": ("sac_gmve", paper("gamma_model=simulator", "optim.nstep=5")),
+    # ... with 4 exact samples per target instead of 1 (the one-sample target's noise)
+    "gmve_paper_oracle_nstep5_m4": (
+        "sac_gmve",
+        paper("gamma_model=simulator", "optim.nstep=5", "gmve.num_samples=4"),
+    ),
     "gmve_fm2_nstep": ("sac_gmve", [*METHODS["gmve_fm2"][1], "optim.nstep=3"]),
+    # ... and on n-step SAC's 5-step windows, whose warm-up targets are n-step SAC's own
+    "gmve_fm2_nstep5": ("sac_gmve", [*METHODS["gmve_fm2"][1], "optim.nstep=5"]),
     # γ-MVE's ceiling: the exact γ-model (simulation under the live actor) with the recipe's
     # default target and with the paper's (protocols/oracle_ceiling.yaml); the latter is the
     # configuration of ``gmve_oracle`` under the ceiling study's name

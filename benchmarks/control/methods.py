@@ -65,7 +65,9 @@ WALL_BASELINE = {
     "sac_wall5": "sac_wall5",
     "gmve_paper_oracle_nstep": "sac_wall6",
     "gmve_paper_oracle_nstep5": "sac_wall6",
+    "gmve_paper_oracle_nstep5_m4": "sac_wall6",
     "gmve_fm2_nstep": "sac_wall6",
+    "gmve_fm2_nstep5": "sac_wall6",
     "sac_wall6": "sac_wall6",
 }
 
