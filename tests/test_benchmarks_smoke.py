@@ -244,10 +244,19 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
         ("gmve_paper_oracle_nstep", "simulator", 3),
         ("gmve_paper_oracle_nstep5", "simulator", 5),
         ("gmve_fm2_nstep", "flow_matching", 3),
+        ("gmve_paper_oracle_nstep5_m4", "simulator", 5),
+        ("gmve_fm2_nstep5", "flow_matching", 5),
+        ("gmve_fm2_nstep5_m4", "flow_matching", 5),
     ]:
         lever = plan_run(levers, "acrobot", method, 0, 10_000, tmp_path).overrides
-        assert {f"gamma_model={model}", f"optim.nstep={n}", "gmve.num_samples=1"} <= set(lever)
+        samples = 4 if method.endswith("_m4") else 1
+        assert {f"gamma_model={model}", f"optim.nstep={n}", f"gmve.num_samples={samples}"} <= set(
+            lever
+        )
         assert "gmve.horizon_weighting=last" in lever
+        assert [o for o in lever if o.startswith("gmve.num_samples=")] == [
+            f"gmve.num_samples={samples}"
+        ]
 
 
 def test_protocols_name_the_fix_when_they_are_wrong(tmp_path):

@@ -46,6 +46,7 @@ def same_numbers(ours: Path, committed: Path, rel: float = 0.0) -> None:
         ("oracle_ceiling", "oracle_ceiling", "evidence"),
         ("gmve_nstep", "gmve_nstep", "evidence"),
         ("gmve_nstep_select", "gmve_nstep_select", "gmve_nstep_select"),
+        ("gmve_nstep_levers", "gmve_nstep_levers", "evidence"),
     ],
 )
 def test_control_tables_regenerate_from_the_committed_runs(tmp_path, protocol, folder, runs):

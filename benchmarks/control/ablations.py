@@ -74,6 +74,11 @@ ABLATIONS = {
     "gmve_fm2_nstep": ("sac_gmve", [*METHODS["gmve_fm2"][1], "optim.nstep=3"]),
     # ... and on n-step SAC's 5-step windows, whose warm-up targets are n-step SAC's own
     "gmve_fm2_nstep5": ("sac_gmve", [*METHODS["gmve_fm2"][1], "optim.nstep=5"]),
+    # ... with 4 samples per target (the exact model's 4 samples led n-step SAC on Acrobot)
+    "gmve_fm2_nstep5_m4": (
+        "sac_gmve",
+        paper(*METHODS["gmve_fm2"][1][:2], "gmve.num_samples=4", "optim.nstep=5"),
+    ),
     # γ-MVE's ceiling: the exact γ-model (simulation under the live actor) with the recipe's
     # default target and with the paper's (protocols/oracle_ceiling.yaml); the latter is the
     # configuration of ``gmve_oracle`` under the ceiling study's name

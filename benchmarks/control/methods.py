@@ -68,6 +68,7 @@ WALL_BASELINE = {
     "gmve_paper_oracle_nstep5_m4": "sac_wall6",
     "gmve_fm2_nstep": "sac_wall6",
     "gmve_fm2_nstep5": "sac_wall6",
+    "gmve_fm2_nstep5_m4": "sac_wall6",
     "sac_wall6": "sac_wall6",
 }
 
