@@ -183,16 +183,19 @@ def analyse(
     out.mkdir(parents=True, exist_ok=True)
     rows, table, run_rows = [], [], []
     fig, axes = plt.subplots(1, len(envs), figsize=(4.5 * len(envs), 3.6), squeeze=False)
+    # matplotlib's ten default colours, or twenty where more methods would repeat one
+    palette = plt.cm.tab20.colors if len(methods) > 10 else plt.cm.tab10.colors
     for ax, env in zip(axes[0], envs, strict=True):
         found = {m: collect(runs, env, m, seeds, rows, run_rows) for m in methods}
         found = {m: f for m, f in found.items() if f is not None}
         walls = {b: found.get(b) for b in {wall_baseline(m) for m in found}}
         for b in [b for b, f in walls.items() if f is None]:  # not a method: not in the rows
             walls[b] = collect(runs, env, b, seeds, [], [])
-        for method, f in found.items():
+        for i, (method, f) in enumerate(found.items()):
+            colour = palette[i % len(palette)]
             mean, lo, hi = bootstrap_ci(f.curves)
-            ax.plot(f.frames, mean, label=f"{method} ({len(f.curves)} seeds)")
-            ax.fill_between(f.frames, lo, hi, alpha=0.2)
+            ax.plot(f.frames, mean, color=colour, label=f"{method} ({len(f.curves)} seeds)")
+            ax.fill_between(f.frames, lo, hi, color=colour, alpha=0.2)
             base, wall = found.get(baseline), walls[wall_baseline(method)]
             table.append(table_row(env, method, f, base, baseline, wall))
         if not ENVS[env].get("goal", False):
