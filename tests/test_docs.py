@@ -165,9 +165,15 @@ def _interval(row: dict, name: str) -> str:
 
 def test_the_readme_control_table_is_the_committed_csv():
     """Every row of the README's four-env table, cell by cell, from
-    docs/results/control/evidence/table.csv (no number typed by hand)."""
-    csv_path = ROOT / "docs" / "results" / "control" / "evidence" / "table.csv"
-    rows = {(r["env"], r["method"]): r for r in csv.DictReader(open(csv_path))}
+    docs/results/control/evidence/table.csv and, for ``gmve_nstep``, from its own sweep's
+    docs/results/control/gmve_nstep/table.csv (no number typed by hand)."""
+    control = ROOT / "docs" / "results" / "control"
+    rows = {
+        (r["env"], r["method"]): r for r in csv.DictReader(open(control / "evidence" / "table.csv"))
+    }
+    for r in csv.DictReader(open(control / "gmve_nstep" / "table.csv")):
+        if r["method"] == "gmve_nstep":
+            rows[(r["env"], r["method"])] = r
     lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
     head = lines.index("| env | method | final return | AUC (mean return) | P(AUC > SAC) |")
     table = []
@@ -185,3 +191,52 @@ def test_the_readme_control_table_is_the_committed_csv():
         else:
             p = [float(row[k]) for k in ("p_improve", "p_improve_lo", "p_improve_hi")]
             assert p_improve == "{:.2f} [{:.2f}, {:.2f}]".format(*p), (env, method)
+
+
+def _page_tables(text: str, header: str):
+    """(source CSV, rows) for every markdown table on ``text`` under ``header``: the source is
+    the last ``control/<folder>/table.csv`` link before the table."""
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line != header:
+            continue
+        links = re.findall(r"\(control/([\w.]+)/table\.csv\)", "\n".join(lines[:i]))
+        rows = []
+        for row in lines[i + 2 :]:
+            if not row.startswith("|"):
+                break
+            rows.append([c.strip() for c in row.strip("|").split("|")])
+        yield links[-1], rows
+
+
+def test_the_control_page_tables_are_the_committed_csvs():
+    """Every five-seed table on the control page, final return and AUC cell by cell, from the
+    table.csv linked just above it; the levers' table's AUC and wall ratio likewise."""
+    control = ROOT / "docs" / "results" / "control"
+    text = (ROOT / "docs" / "results" / "control.md").read_text(encoding="utf-8")
+
+    def rows_of(folder):
+        with open(control / folder / "table.csv") as f:
+            return {(r["env"], r["method"]): r for r in csv.DictReader(f)}
+
+    head = (
+        "| env | method | final return | AUC (mean return) | AUC IQM | P(AUC > SAC) "
+        "| steps to threshold (reached) | steps to SAC's final (× SAC's) |"
+    )
+    checked = 0
+    for folder, table in _page_tables(text, head):
+        rows = rows_of(folder)
+        for env, method, final, auc, *_ in table:
+            assert final == _interval(rows[(env, method)], "final"), (folder, env, method)
+            assert auc == _interval(rows[(env, method)], "auc"), (folder, env, method)
+            checked += 1
+    assert checked >= 24
+    head = "| method | window | γ-model | target | AUC | wall × SAC |"
+    (folder, table), *more = list(_page_tables(text, head))
+    assert folder == "gmve_nstep_levers" and not more and len(table) == 8
+    rows = rows_of(folder)
+    for method, _, _, _, auc, wall in table:
+        row = rows[("acrobot", method)]
+        values = [float(row[k]) for k in ("auc", "auc_lo", "auc_hi")]
+        assert auc == "{:.1f} [{:.1f}, {:.1f}]".format(*values), method
+        assert wall == f"{float(row['wall_vs_base']):.2f}×", method
