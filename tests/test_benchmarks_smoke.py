@@ -250,10 +250,9 @@ def test_control_evidence_protocol_overrides_only_what_an_env_requires(tmp_path)
     ]:
         lever = plan_run(levers, "acrobot", method, 0, 10_000, tmp_path).overrides
         samples = 4 if method.endswith("_m4") else 1
-        assert {f"gamma_model={model}", f"optim.nstep={n}", f"gmve.num_samples={samples}"} <= set(
+        assert {f"gamma_model={model}", f"optim.nstep={n}", "gmve.horizon_weighting=last"} <= set(
             lever
         )
-        assert "gmve.horizon_weighting=last" in lever
         assert [o for o in lever if o.startswith("gmve.num_samples=")] == [
             f"gmve.num_samples={samples}"
         ]

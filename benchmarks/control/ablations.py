@@ -5,7 +5,7 @@ archived tables (``docs/results/archive/``, read on ``docs/ablations.md``) can b
 
 from __future__ import annotations
 
-from benchmarks.control.methods import METHODS, PAPER, paper
+from benchmarks.control.methods import FM2, METHODS, PAPER, paper
 
 # method -> (recipe config, overrides)
 ABLATIONS = {
@@ -77,7 +77,7 @@ ABLATIONS = {
     # ... with 4 samples per target (the exact model's 4 samples led n-step SAC on Acrobot)
     "gmve_fm2_nstep5_m4": (
         "sac_gmve",
-        paper(*METHODS["gmve_fm2"][1][:2], "gmve.num_samples=4", "optim.nstep=5"),
+        paper(*FM2, "gmve.num_samples=4", "optim.nstep=5"),
     ),
     # γ-MVE's ceiling: the exact γ-model (simulation under the live actor) with the recipe's
     # default target and with the paper's (protocols/oracle_ceiling.yaml); the latter is the

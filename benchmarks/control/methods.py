@@ -25,6 +25,9 @@ def paper(*overrides: str) -> list[str]:
     return [*(o for o in PAPER if o.split("=", 1)[0] not in keys), *overrides]
 
 
+# the flow-matching γ-model (128 x 128 field) sampled with 2 midpoint steps
+FM2 = ["gamma_model=flow_matching", "gamma_model.num_steps=2"]
+
 # method -> (recipe config, overrides)
 METHODS = {
     "sac": ("sac", []),  # recipes/sac.py: TD(0) targets
@@ -40,7 +43,7 @@ METHODS = {
     # steps, and the paper's value (H-step, one sample per target): the profile of
     # docs/results/speed.md puts the cost of the default in its M = 4 rollouts' actor and
     # critic evaluations and in the spline flow's step
-    "gmve_fm2": ("sac_gmve", ["gamma_model=flow_matching", "gamma_model.num_steps=2", *PAPER]),
+    "gmve_fm2": ("sac_gmve", [*FM2, *PAPER]),
     # γ-MVE on n-step windows: the recipe's default target at the end of a 3-step window (n = 3
     # chosen over n = 5 on Pendulum and Acrobot, protocols/gmve_nstep_select.yaml); n-step
     # targets through the TD(0) warm-up, the γ-model trained on the one-step pairs

@@ -8,9 +8,9 @@
 # target (its one-sample target's noise) and the 2-step flow-matching γ-model on 5-step windows;
 # a third: the flow-matching γ-model on 5-step windows with 4 samples per target.
 description: >-
-  gamma-MVE on 3-step windows with the exact gamma-model and with the 2-step flow-matching
-  gamma-model, and on 5-step windows with the exact gamma-model, the paper's target, on Acrobot, seeds 0-1, the evidence protocol's budget and
-  overrides
+  gamma-MVE with the paper's target on 3- and 5-step windows, with the exact gamma-model and
+  with the 2-step flow-matching gamma-model, one or four samples per target, on Acrobot,
+  seeds 0-1, the evidence protocol's budget and overrides
 results: docs/results/control.md
 base: evidence
 envs: [acrobot]
